@@ -231,16 +231,30 @@ class AttitudeReferenceConfig:
 class PidGains:
     """Cascaded PID baseline gains (position -> attitude), tuned by us (see docs).
 
-    Position loop per axis (x, y, z): kp [1/s^2], ki [1/s^3], kd [1/s];
-    attitude loop per axis (phi, theta, psi): kp [1/s^2], ki [1/s^3], kd [1/s].
+    Position loop per axis (x, y, z): kp [1/s^2], ki [1/s^3], kd [1/s], integrator
+    clamp pos_i_limit [m s], integration only while |e'| < pos_i_speed_gate [m/s];
+    attitude loop per axis (phi, theta, psi): kp [1/s^2],
+    ki [1/s^3], kd [1/s], integrator clamp att_i_limit [rad s].
     """
 
-    pos_kp: tuple[float, float, float] = (1.2, 1.2, 4.0)
-    pos_ki: tuple[float, float, float] = (0.05, 0.05, 1.0)
-    pos_kd: tuple[float, float, float] = (1.6, 1.6, 3.5)
+    pos_kp: tuple[float, float, float] = (1.5, 1.5, 4.0)
+    pos_ki: tuple[float, float, float] = (0.3, 0.3, 1.0)
+    pos_kd: tuple[float, float, float] = (2.4, 2.4, 4.0)
     att_kp: tuple[float, float, float] = (150.0, 150.0, 40.0)
     att_ki: tuple[float, float, float] = (0.0, 0.0, 0.0)
     att_kd: tuple[float, float, float] = (20.0, 20.0, 10.0)
+    pos_i_limit: tuple[float, float, float] = (5.0, 5.0, 5.0)
+    pos_i_speed_gate: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    att_i_limit: tuple[float, float, float] = (0.2, 0.2, 0.2)
+
+    def __post_init__(self) -> None:
+        for name in ("pos_kp", "pos_ki", "pos_kd", "att_kp", "att_ki", "att_kd"):
+            if any(not (k >= 0.0) for k in getattr(self, name)):
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if any(not (v > 0.0) for v in self.pos_i_limit + self.att_i_limit):
+            raise ValueError("pos_i_limit and att_i_limit must be > 0")
+        if any(not (v >= 0.0) for v in self.pos_i_speed_gate):
+            raise ValueError("pos_i_speed_gate must be >= 0")
 
 
 @dataclass(frozen=True, slots=True)

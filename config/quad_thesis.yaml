@@ -32,23 +32,73 @@ smc:                                    # Table 4.2
   theta: {alpha: 1.8, beta: 97.0}
   psi: {alpha: 3.0, beta: 50.0}
 
-nn:                                     # not given by the thesis: our choice, see docs
-  gamma: [1.0, 1.0, 0.0]
-  activation: tanh
+nn:                                     # not given by the thesis: our choice, see docs/controllers.md
+  gamma: [1.0, 1.0, 0.11]               # [1/(m^2 s)], per-second form; gamma_z = gamma_x / 3^2
+  activation: tanh                      # eq. 3.21 (sigmoid: eq. 3.22)
   a: 1.0
   alpha_min: [0.05, 0.05, 0.5]
   alpha_max: [3.0, 3.0, 5.0]
-  update: corrected
+  update: corrected                     # errata gradient; "printed" = eq. 3.25 as printed
 
-attitude_reference:
-  method: second_order
+attitude_reference:                     # phi_d, theta_d derivatives for eq. 3.10-3.11
+  method: second_order                  # "filtered" = the thesis's N s/(s + N) block
   filter_n_rad_s: 100.0
   omega_n_rad_s: 12.0
 
-pid:
-  pos_kp: [1.2, 1.2, 4.0]
-  pos_ki: [0.05, 0.05, 1.0]
-  pos_kd: [1.6, 1.6, 3.5]
+pid:                                    # cascaded PID baseline, tuned by us (docs/controllers.md)
+  pos_kp: [1.5, 1.5, 4.0]
+  pos_ki: [0.3, 0.3, 1.0]
+  pos_kd: [2.4, 2.4, 4.0]
+  pos_i_limit: [5.0, 5.0, 5.0]
+  pos_i_speed_gate: [0.05, 0.05, 0.05]
   att_kp: [150.0, 150.0, 40.0]
   att_ki: [0.0, 0.0, 0.0]
   att_kd: [20.0, 20.0, 10.0]
+  att_i_limit: [0.2, 0.2, 0.2]
+
+extra_gains:                            # controllers beyond the thesis (docs/beyond-thesis.md)
+  se3:                                  # Lee et al. 2010; gains / m and / J (natural units)
+    kp_xy: 8.0
+    kp_z: 6.5
+    kd_xy: 5.0
+    kd_z: 4.5
+    kr_rp: 400.0
+    kr_yaw: 100.0
+    kw_rp: 40.0
+    kw_yaw: 20.0
+    tilt_max_deg: 30.0
+  smc_nn_plus:                          # flags: 1 = on, 0 = off (the ablation switches them)
+    alpha_xy: 4.0
+    alpha_z: 5.0
+    beta_xy: 4.0
+    beta_z: 10.0
+    ki_xy: 4.0
+    ki_z: 4.0
+    int_max_xy: 3.0
+    int_max_z: 4.0
+    ref_acc_xy: 2.2
+    ref_acc_z: 4.5
+    gamma_alpha_xy: 100.0
+    gamma_alpha_z: 0.5
+    gamma_beta_xy: 100.0
+    gamma_beta_z: 4.0
+    adapt_min: 0.5
+    adapt_max: 2.0
+    leak: 1.0
+    nn_a: 1.0
+    att_alpha_rp: 6.0
+    att_beta_rp: 20.0
+    att_phi_rp: 0.5
+    att_alpha_yaw: 4.0
+    att_beta_yaw: 20.0
+    att_phi_yaw: 0.5
+    att_ref_omega: 20.0
+    att_raw_angles: 1.0
+    tilt_max_deg: 40.0
+    use_integral: 1.0
+    use_beta_nn: 1.0
+    use_alpha_nn: 1.0
+    use_smooth_ref: 1.0
+    use_boundary_layer: 1.0
+    use_antiwindup: 1.0
+    use_lag_comp: 1.0

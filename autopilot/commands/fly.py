@@ -1,0 +1,165 @@
+"""``autopilot fly MISSION.yaml``: fly a mission through PX4's offboard interface.
+
+Exit status: see :class:`autopilot.link.offboard.ExitCode` and docs/daemon.md.
+With ``--json`` the summary object (as summary.json) is the only thing on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from autopilot.link.offboard import ExitCode
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``fly``."""
+    p = sub.add_parser("fly", help="fly a mission offboard (SET_ATTITUDE_TARGET to PX4)")
+    p.add_argument("mission", help="mission YAML (e.g. config/missions/step.yaml)")
+    p.add_argument("--connect", default="udpin:127.0.0.1:14540", help="pymavlink URL")
+    p.add_argument("--controller", default=None, help="controller name (default: the mission's, else smc-nn)")
+    p.add_argument("--config", default=None, help="airframe/gains YAML (default config/quad_thesis.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
+    p.add_argument("--rate", type=float, default=100.0, help="setpoint rate [Hz] (>= 20)")
+    p.add_argument("--log", default=None, metavar="DIR", help="write tlog, flight.npz/csv, summary.json")
+    p.add_argument("--dry-run", action="store_true", help="validate everything offline, connect to nothing")
+    p.add_argument("--json", action="store_true", help="print only the summary JSON on stdout")
+    p.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key file")
+    p.add_argument("--sysid", type=int, default=1, help="vehicle system id to accept")
+    p.add_argument("--own-sysid", type=int, default=245, help="our system id")
+    p.add_argument("--hover-thrust", type=float, default=None, help="hover throttle 0..1 (overrides MPC_THR_HOVER)")
+    p.add_argument("--ignore-vehicle-hover", action="store_true", help="do not calibrate from MPC_THR_HOVER")
+    p.add_argument("--link-loss", choices=("loiter", "land"), default="loiter", help="telemetry-loss action")
+    p.add_argument("--body-rates", action="store_true", help="send roll/pitch body-rate feed-forward (mask 0x04)")
+    p.add_argument("--heartbeat-timeout", type=float, default=10.0, help="wait for the vehicle [s]")
+    p.set_defaults(func=main)
+
+
+def _controller_name(args: argparse.Namespace, mission: object) -> str:
+    if args.controller:
+        return args.controller
+    spec = getattr(getattr(mission, "defaults", None), "controller", None)
+    name = getattr(spec, "name", None)
+    return (name or "smc-nn").replace("_", "-")
+
+
+def build(args: argparse.Namespace):
+    """Load and validate config, mission and controller; returns (cfg, quad, mission, cascade, name)."""
+    from dataclasses import replace
+
+    from autopilot.config import load_quad_config
+    from autopilot.control.registry import make_controller
+    from autopilot.daemon import DaemonConfig
+    from autopilot.link.offboard import HandoverConfig
+    from autopilot.mission import load_mission
+
+    quad = load_quad_config(args.config, args.set or None)
+    mission = load_mission(args.mission)
+    name = _controller_name(args, mission)
+    cascade = make_controller(name, quad)
+    cfg = DaemonConfig(
+        url=args.connect,
+        sysid=args.sysid,
+        own_sysid=args.own_sysid,
+        rate_hz=args.rate,
+        hover_thrust_norm=args.hover_thrust,
+        use_vehicle_hover=not args.ignore_vehicle_hover,
+        link_loss_mode="AUTO.LAND" if args.link_loss == "land" else "AUTO.LOITER",
+        body_rate_feedforward=args.body_rates,
+    )
+    cfg = replace(cfg, handover=replace(HandoverConfig(), heartbeat_timeout_s=args.heartbeat_timeout))
+    return cfg, quad, mission, cascade, name
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``autopilot fly``; returns the exit status."""
+    from autopilot.yamlio import ConfigError
+
+    err = sys.stderr
+    try:
+        cfg, quad, mission, cascade, name = build(args)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"autopilot fly: {exc}", file=err)
+        return int(ExitCode.USAGE)
+    if args.dry_run:
+        return _dry_run(args, cfg, quad, mission, cascade, name)
+
+    from autopilot.daemon import Daemon
+    from autopilot.link.transport import Transport, load_signing_key
+
+    key = None
+    if args.signing_key:
+        try:
+            key = load_signing_key(args.signing_key)
+        except (OSError, ValueError) as exc:
+            print(f"autopilot fly: signing key: {exc}", file=err)
+            return int(ExitCode.USAGE)
+    log_dir = Path(args.log) if args.log else None
+    tlog = None
+    if log_dir is not None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        tlog = log_dir / "flight.tlog"
+    try:
+        link = Transport(cfg.url, cfg.own_sysid, 191, tlog_path=tlog, signing_key=key)
+    except (OSError, ValueError) as exc:
+        print(f"autopilot fly: cannot open {cfg.url}: {exc}", file=err)
+        return int(ExitCode.NO_VEHICLE)
+    try:
+        daemon = Daemon(cfg, quad, mission, cascade.position, link, name, log_dir, err)
+        result = daemon.run()
+    finally:
+        link.close()
+    if args.json:
+        print(json.dumps(_clean(result.summary)))
+    return int(result.code)
+
+
+def _clean(o):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    return o
+
+
+def _dry_run(args, cfg, quad, mission, cascade, name) -> int:
+    """Validate offline: mission timeline, thrust map, one controller step, one setpoint."""
+    from autopilot.daemon import mission_end
+    from autopilot.link import codec as C
+    from autopilot.mission import MissionReference
+    from autopilot.thrust import make_thrust_map
+    from autopilot.types import VehicleState
+
+    ref = MissionReference(mission)
+    t_end, end_mode = mission_end(ref, mission)
+    tm = make_thrust_map(quad.airframe, cfg.hover_thrust_norm)
+    r0 = ref.sample(0.0)
+    st = VehicleState(0.0, r0.pos_enu_m, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    cmd = cascade.position.update(0.0, st, r0)
+    limits = C.SetpointLimits(math.radians(quad.limits.tilt_max_deg), 0.0, quad.airframe.max_thrust_n)
+    sp, events = C.setpoint_from_command(cmd, tm.thrust_norm, limits, 0, 0.0, tm.hover_thrust_norm)
+    plan = {
+        "mission": mission.name,
+        "controller": name,
+        "connect": cfg.url,
+        "rate_hz": cfg.rate_hz,
+        "mission_duration_s": t_end,
+        "hand_back_mode": end_mode,
+        "step_onset_s": ref.step_onset_s,
+        "hover_thrust_norm": tm.hover_thrust_norm,
+        "hover_thrust_source": tm.source,
+        "first_setpoint": {"q_frd_to_ned": list(sp.q_frd_to_ned), "thrust_norm": sp.thrust_norm, "type_mask": sp.type_mask},
+        "events": events,
+    }
+    if args.json:
+        print(json.dumps(plan))
+    else:
+        for k, v in plan.items():
+            print(f"{k:>20}: {v}", file=sys.stderr)
+        print("dry run: OK (nothing was sent)", file=sys.stderr)
+    return 0

@@ -1,0 +1,285 @@
+"""Geometric SE(3) tracking controller (Lee, Leok, McClamroch, CDC 2010), our own code.
+
+Written from the paper's equations (numbers below are the paper's), in the thesis's
+frames: inertial ENU with e3 = (0, 0, 1) pointing *up*, body FLU, R maps body -> ENU
+(eq. 2.9 of the thesis). The paper uses a z-down inertial frame; with z up, gravity
+enters the desired force with a plus sign. Everything is plain floats on tuples.
+
+Position loop (:class:`Se3Position`, Lee eq. 11-13)::
+
+    e_x = x - x_d,   e_v = v - v_d
+    F_d = -k_x e_x - k_v e_v + m g e3 + m a_d       (desired force, ENU)
+    f   = F_d . (R e3)                              (collective thrust, Lee eq. 11)
+    b3d = F_d / |F_d|,  b1c = (cos psi_d, sin psi_d, 0)
+    b2d = b3d x b1c / |b3d x b1c|,  b1d = b2d x b3d,  R_d = [b1d b2d b3d]
+
+R_d is handed to the attitude loop as ZYX Euler angles in an :class:`AttitudeCommand`
+(so that the same command can be streamed to PX4 as SET_ATTITUDE_TARGET), with
+|phi_d|, |theta_d| clamped to ``tilt_max_deg``.
+
+Attitude loop (:class:`Se3Attitude`, Lee eq. 10, 12-13)::
+
+    e_R = 1/2 vee(R_d^T R - R^T R_d),   e_W = W - R^T R_d W_d
+    M   = -k_R e_R - k_W e_W + W x J W - J (hat(W) R^T R_d W_d - R^T R_d Wdot_d)
+
+Deviations (documented in docs/beyond-thesis.md): gains are normalised by mass and
+inertia (k_x = m kp, k_R = J kr per axis) so that they read as natural frequencies;
+W_d comes from the command's Euler-rate feed-forward (zero for a set-point, as
+RotorPy's stock controller does) and Wdot_d from its Euler accelerations without the
+rate-product terms; the rotor gyroscopic torque is not modelled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from autopilot.config import QuadConfig
+from autopilot.control.base import Cascade
+from autopilot.frames import body_rates_from_euler_rates, euler_zyx_to_rotation, quat_to_rotation
+from autopilot.types import AttitudeCommand, Reference, TorqueCommand, Vec3, VehicleState
+
+T = TypeVar("T")
+
+
+def gains_from_extra(config: QuadConfig, section: str, cls: type[T]) -> T:
+    """Validate ``config.extra_gains[section]`` into the frozen dataclass ``cls``.
+
+    Missing keys take the dataclass defaults. Unknown keys, non-numbers, non-finite
+    values and values outside a field's ``metadata`` bounds (``gt``/``ge``/``le``)
+    raise ValueError naming ``extra_gains.<section>.<key>``.
+    """
+    raw: Mapping[str, Any] = config.extra_gains.get(section, {}) or {}
+    if not isinstance(raw, Mapping):
+        raise ValueError(f"extra_gains.{section}: expected a mapping, got {type(raw).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    values: dict[str, float] = {}
+    for key, value in raw.items():
+        where = f"extra_gains.{section}.{key}"
+        if key not in fields:
+            raise ValueError(f"{where}: unknown key; expected one of {', '.join(sorted(fields))}")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise ValueError(f"{where}: must be finite, got {value!r}")
+        meta = fields[key].metadata
+        if "gt" in meta and not v > meta["gt"]:
+            raise ValueError(f"{where}: must be > {meta['gt']}, got {v}")
+        if "ge" in meta and not v >= meta["ge"]:
+            raise ValueError(f"{where}: must be >= {meta['ge']}, got {v}")
+        if "le" in meta and not v <= meta["le"]:
+            raise ValueError(f"{where}: must be <= {meta['le']}, got {v}")
+        if "lt" in meta and not v < meta["lt"]:
+            raise ValueError(f"{where}: must be < {meta['lt']}, got {v}")
+        values[key] = v
+    return cls(**values)
+
+
+_POS = {"gt": 0.0}
+
+
+@dataclass(frozen=True, slots=True)
+class Se3Gains:
+    """SE(3) gains, normalised by mass / inertia (``extra_gains.se3`` in the YAML).
+
+    Attributes
+    ----------
+    kp_xy, kp_z : float
+        Position gain k_x / m [1/s^2], horizontal and vertical.
+    kd_xy, kd_z : float
+        Velocity gain k_v / m [1/s].
+    kr_rp, kr_yaw : float
+        Attitude gain k_R / J [1/s^2], roll-pitch and yaw.
+    kw_rp, kw_yaw : float
+        Rate gain k_W / J [1/s].
+    tilt_max_deg : float
+        Clamp on |phi_d| and |theta_d| [deg].
+    """
+
+    kp_xy: float = dataclasses.field(default=8.0, metadata=_POS)
+    kp_z: float = dataclasses.field(default=6.5, metadata=_POS)
+    kd_xy: float = dataclasses.field(default=5.0, metadata=_POS)
+    kd_z: float = dataclasses.field(default=4.5, metadata=_POS)
+    kr_rp: float = dataclasses.field(default=400.0, metadata=_POS)
+    kr_yaw: float = dataclasses.field(default=100.0, metadata=_POS)
+    kw_rp: float = dataclasses.field(default=40.0, metadata=_POS)
+    kw_yaw: float = dataclasses.field(default=20.0, metadata=_POS)
+    tilt_max_deg: float = dataclasses.field(default=30.0, metadata={"gt": 0.0, "lt": 80.0})
+
+
+def _finite(*xs: float) -> bool:
+    for x in xs:
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else (hi if x > hi else x)
+
+
+def desired_rotation(force_enu: Vec3, yaw_rad: float) -> tuple[Vec3, Vec3, Vec3] | None:
+    """Columns (b1d, b2d, b3d) of R_d from a desired force and heading (Lee eq. 12-13).
+
+    Returns None when the force is (near) zero or parallel to b1c.
+    """
+    fx, fy, fz = force_enu
+    n = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if not n > 1e-9:
+        return None
+    b3 = (fx / n, fy / n, fz / n)
+    c1x, c1y = math.cos(yaw_rad), math.sin(yaw_rad)  # b1c, c1z = 0
+    # b3 x b1c
+    cx = -b3[2] * c1y
+    cy = b3[2] * c1x
+    cz = b3[0] * c1y - b3[1] * c1x
+    nc = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if not nc > 1e-9:
+        return None
+    b2 = (cx / nc, cy / nc, cz / nc)
+    b1 = (  # b2 x b3
+        b2[1] * b3[2] - b2[2] * b3[1],
+        b2[2] * b3[0] - b2[0] * b3[2],
+        b2[0] * b3[1] - b2[1] * b3[0],
+    )
+    return b1, b2, b3
+
+
+def attitude_error(r_d, r) -> Vec3:  # noqa: ANN001 - Mat3 rows
+    """e_R = 1/2 vee(R_d^T R - R^T R_d) (Lee eq. 10); R, R_d as row tuples."""
+    # M = R_d^T R, element (i, j) = sum_k R_d[k][i] R[k][j]; the bracket is M - M^T.
+    m21 = r_d[0][2] * r[0][1] + r_d[1][2] * r[1][1] + r_d[2][2] * r[2][1]
+    m12 = r_d[0][1] * r[0][2] + r_d[1][1] * r[1][2] + r_d[2][1] * r[2][2]
+    m02 = r_d[0][0] * r[0][2] + r_d[1][0] * r[1][2] + r_d[2][0] * r[2][2]
+    m20 = r_d[0][2] * r[0][0] + r_d[1][2] * r[1][0] + r_d[2][2] * r[2][0]
+    m10 = r_d[0][1] * r[0][0] + r_d[1][1] * r[1][0] + r_d[2][1] * r[2][0]
+    m01 = r_d[0][0] * r[0][1] + r_d[1][0] * r[1][1] + r_d[2][0] * r[2][1]
+    return (0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01))
+
+
+class Se3Position:
+    """Lee et al. position loop: Reference -> thrust + (phi_d, theta_d, psi_d)."""
+
+    def __init__(self, config: QuadConfig, gains: Se3Gains):
+        af = config.airframe
+        self._m = af.mass_kg
+        self._g = af.gravity_m_s2
+        self._kp = (gains.kp_xy, gains.kp_xy, gains.kp_z)
+        self._kd = (gains.kd_xy, gains.kd_xy, gains.kd_z)
+        self._tilt = math.radians(min(gains.tilt_max_deg, 89.0))
+        self._f_min = config.limits.thrust_min_frac * af.max_thrust_n
+        self._f_max = config.limits.thrust_max_frac * af.max_thrust_n
+        self._last: dict[str, float] = {}
+
+    def reset(self) -> None:
+        """Stateless apart from the logged internals."""
+        self._last = {}
+
+    def internals(self) -> dict[str, float]:
+        """e_x components of the last update [m]."""
+        return self._last
+
+    def update(self, t_s: float, state: VehicleState, reference: Reference) -> AttitudeCommand:
+        """One step [s]; returns ``valid=False`` on non-finite input."""
+        p, v = state.pos_enu_m, state.vel_enu_m_s
+        pd, vd, ad = reference.pos_enu_m, reference.vel_enu_m_s, reference.acc_enu_m_s2
+        psi_d = reference.yaw_rad
+        m, kp, kd = self._m, self._kp, self._kd
+        ex, ey, ez = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]  # Lee eq. 6
+        evx, evy, evz = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]  # Lee eq. 7
+        fx = m * (-kp[0] * ex - kd[0] * evx + ad[0])  # Lee eq. 12 numerator, z up
+        fy = m * (-kp[1] * ey - kd[1] * evy + ad[1])
+        fz = m * (-kp[2] * ez - kd[2] * evz + self._g + ad[2])
+        if not _finite(fx, fy, fz, psi_d, reference.yaw_rate_rad_s):
+            return AttitudeCommand(0.0, (0.0, 0.0, 0.0), valid=False)
+        if fz < 1e-3 * m * self._g:  # never ask to point the thrust downwards
+            fz = 1e-3 * m * self._g
+        cols = desired_rotation((fx, fy, fz), psi_d)
+        if cols is None:
+            return AttitudeCommand(0.0, (0.0, 0.0, 0.0), valid=False)
+        b1, b2, b3 = cols
+        # ZYX Euler angles of R_d = [b1 b2 b3] (R_d[i][j] = b_j[i])
+        phi_d = math.atan2(b2[2], b3[2])
+        theta_d = -math.asin(_clamp(b1[2], -1.0, 1.0))
+        tilt = self._tilt
+        phi_d = _clamp(phi_d, -tilt, tilt)
+        theta_d = _clamp(theta_d, -tilt, tilt)
+        # Lee eq. 11: f = F_d . R e3 (third column of the current R)
+        w, qx, qy, qz = state.q_flu_to_enu
+        r02 = 2.0 * (qx * qz + w * qy)
+        r12 = 2.0 * (qy * qz - w * qx)
+        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        f = fx * r02 + fy * r12 + fz * r22
+        f = _clamp(f, self._f_min, self._f_max)
+        self._last = {"e_x": ex, "e_y": ey, "e_z": ez}
+        return AttitudeCommand(
+            f, (phi_d, theta_d, psi_d), (0.0, 0.0, reference.yaw_rate_rad_s), (0.0, 0.0, 0.0)
+        )
+
+
+class Se3Attitude:
+    """Lee et al. attitude loop on SO(3): AttitudeCommand -> thrust + body torques."""
+
+    def __init__(self, config: QuadConfig, gains: Se3Gains):
+        self._j = config.airframe.inertia_kg_m2
+        j = self._j
+        self._kr = (j[0] * gains.kr_rp, j[1] * gains.kr_rp, j[2] * gains.kr_yaw)
+        self._kw = (j[0] * gains.kw_rp, j[1] * gains.kw_rp, j[2] * gains.kw_yaw)
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def update(self, t_s: float, state: VehicleState, command: AttitudeCommand) -> TorqueCommand:
+        """One step [s]; passes ``command.thrust_n`` through."""
+        if not command.valid:
+            return TorqueCommand(0.0, (0.0, 0.0, 0.0), valid=False)
+        phi_d, theta_d, psi_d = command.euler_rad
+        r_d = euler_zyx_to_rotation(phi_d, theta_d, psi_d)
+        r = quat_to_rotation(state.q_flu_to_enu)
+        er = attitude_error(r_d, r)  # Lee eq. 10
+        w = state.rate_flu_rad_s
+        wd = body_rates_from_euler_rates(command.euler_rad, command.euler_rate_rad_s)
+        wdd = body_rates_from_euler_rates(command.euler_rad, command.euler_acc_rad_s2)
+        # Q = R^T R_d; Q[i][j] = sum_k R[k][i] R_d[k][j]
+        q = [[r[0][i] * r_d[0][j] + r[1][i] * r_d[1][j] + r[2][i] * r_d[2][j] for j in range(3)]
+             for i in range(3)]  # fmt: skip
+        qwd = (
+            q[0][0] * wd[0] + q[0][1] * wd[1] + q[0][2] * wd[2],
+            q[1][0] * wd[0] + q[1][1] * wd[1] + q[1][2] * wd[2],
+            q[2][0] * wd[0] + q[2][1] * wd[1] + q[2][2] * wd[2],
+        )
+        qwdd = (
+            q[0][0] * wdd[0] + q[0][1] * wdd[1] + q[0][2] * wdd[2],
+            q[1][0] * wdd[0] + q[1][1] * wdd[1] + q[1][2] * wdd[2],
+            q[2][0] * wdd[0] + q[2][1] * wdd[1] + q[2][2] * wdd[2],
+        )
+        ew = (w[0] - qwd[0], w[1] - qwd[1], w[2] - qwd[2])  # Lee eq. 10
+        j, kr, kw = self._j, self._kr, self._kw
+        jw = (j[0] * w[0], j[1] * w[1], j[2] * w[2])
+        w_x_jw = (
+            w[1] * jw[2] - w[2] * jw[1],
+            w[2] * jw[0] - w[0] * jw[2],
+            w[0] * jw[1] - w[1] * jw[0],
+        )
+        w_x_qwd = (
+            w[1] * qwd[2] - w[2] * qwd[1],
+            w[2] * qwd[0] - w[0] * qwd[2],
+            w[0] * qwd[1] - w[1] * qwd[0],
+        )
+        tau = tuple(  # Lee eq. 13 (thesis eq. 2.21-2.23 sign convention: FLU torques)
+            -kr[i] * er[i] - kw[i] * ew[i] + w_x_jw[i] - j[i] * (w_x_qwd[i] - qwdd[i])
+            for i in range(3)
+        )
+        if not _finite(command.thrust_n, *tau):
+            return TorqueCommand(0.0, (0.0, 0.0, 0.0), valid=False)
+        return TorqueCommand(command.thrust_n, (tau[0], tau[1], tau[2]))
+
+
+def build_se3(config: QuadConfig) -> Cascade:
+    """Registry factory: SE(3) position loop + SO(3) attitude loop (``--controller se3``)."""
+    gains = gains_from_extra(config, "se3", Se3Gains)
+    return Cascade("se3", Se3Position(config, gains), Se3Attitude(config, gains))

@@ -1,0 +1,560 @@
+"""``smc-nn-plus``: the thesis SMC-NN with its own future work (section 5.3) and more.
+
+Start point: the thesis SMC-NN (eq. 3.3-3.25, :mod:`autopilot.control.smc_nn`). Each
+addition is a flag in ``extra_gains.smc_nn_plus`` (1 = on, 0 = off) so that the ablation
+of ``docs/beyond-thesis.md`` runs from code (``python benchmarks/sweep.py ablation``):
+
+``use_integral`` (section 5.3, first bullet)
+    Integral term in the surface, s = alpha e + e' + k_i sigma with sigma = int e dt.
+    Setting s' = -beta tanh(s) gives O = alpha e' + k_i e + x_d'' + beta tanh(s). On s = 0
+    the error obeys e'' + alpha e' + k_i e = 0: no steady-state error under a constant
+    disturbance (mass error, wind), which the thesis found it lacked.
+``use_beta_nn`` (section 5.3, second bullet)
+    The network also tunes beta. With the same backpropagation chain as eq. 3.24 and
+    dx/d(beta) taken as tanh(s): beta' = gamma_b e tanh(s) f'(H) - leak (beta - beta_0),
+    clipped to [adapt_min, adapt_max] x beta_0. beta grows while the error and the surface
+    have one sign (the vehicle is being pushed away or is still approaching) and falls
+    back to beta_0 once the error is gone: an adaptive reaching gain.
+``use_alpha_nn``
+    The thesis's alpha adaptation (eq. 3.20-3.25, corrected sign, per-second form), with
+    the same leakage so that alpha returns to alpha_0 after a transient.
+``use_smooth_ref``
+    Smooth references and their derivatives instead of the filtered derivative.
+    (a) The position set-point goes through :class:`PositionReferenceModel`: a jump is
+    turned into a 7th-order (jerk-continuous) plan whose peak acceleration is
+    ``ref_acc_*``, so x_d, x_d', x_d'' are exact and feasible; (b) phi_d, theta_d get their
+    derivatives from the 2nd-order reference filter of
+    :mod:`autopilot.control.reference_filter` (``att_ref_omega``), the angles themselves
+    passing unfiltered when ``att_raw_angles`` = 1 (no lag). Off: the raw reference and
+    the thesis's filtered derivative.
+``use_boundary_layer``
+    Attitude reaching term beta sat(s / Phi) (linear inside |s| < Phi) and the known
+    rigid-body coupling of eq. 3.2 cancelled, against chattering. Off: the thesis's
+    attitude SMC (eq. 3.10-3.12, :class:`~autopilot.control.smc.SmcAttitudeController`)
+    with the plus variant's gains.
+``use_antiwindup``
+    Thrust and tilt limits without wind-up: sigma integrates only while the axis is not
+    saturated in the direction of its error (conditional integration), |k_i sigma| is
+    clipped to ``int_max_*``, and when the tilt limit cuts the horizontal demand U1 is
+    recomputed to keep the vertical one (altitude first). Off: sigma integrates freely
+    and U1 is eq. 3.16 of the unlimited demand.
+``use_lag_comp`` (boundary-layer attitude loop only)
+    The rotors follow their command with the motor time constant T_m (config
+    ``airframe.motor.time_constant_s``), which leaves the attitude loop little phase
+    margin. The demanded angular acceleration u is sent as u + T_m u' (a lead that
+    cancels the nominal lag; u' is the difference of two updates).
+
+Tilt limit: ``tilt_max_deg`` (default 40 deg, not the thesis's 12 deg: the 12 deg of
+section 5.2 guards the Euler singularity at 90 deg, and 12 deg cannot even hold a 3 N
+wind, g tan 12 deg = 2.1 m/s^2 < 3 N / 1.02 kg; PX4's default MPC_TILTMAX_AIR is 45 deg).
+Frames ENU/FLU; plain floats only (no numpy in the update).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from autopilot.config import AttitudeReferenceConfig, AxisGains, QuadConfig, SmcGains
+from autopilot.control.base import Cascade
+from autopilot.control.nn import activation_derivative
+from autopilot.control.reference_filter import AttitudeReference
+from autopilot.control.se3 import gains_from_extra
+from autopilot.control.smc import SmcAttitudeController, thrust_and_tilt
+from autopilot.frames import euler_rates_from_body_rates, wrap_pi
+from autopilot.types import AttitudeCommand, Reference, TorqueCommand, VehicleState
+
+_tanh = math.tanh
+_isfinite = math.isfinite
+
+_POS = {"gt": 0.0}
+_NONNEG = {"ge": 0.0}
+_FLAG = {"ge": 0.0, "le": 1.0}
+
+FLAGS = (
+    "use_integral",
+    "use_beta_nn",
+    "use_alpha_nn",
+    "use_smooth_ref",
+    "use_boundary_layer",
+    "use_antiwindup",
+    "use_lag_comp",
+)
+
+
+def _f(default: float, meta: dict[str, float]) -> float:
+    return dataclasses.field(default=default, metadata=meta)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True, slots=True)
+class SmcNnPlusGains:
+    """``extra_gains.smc_nn_plus``: every number of the improved variant.
+
+    Position loop (``_xy`` for x and y, ``_z`` for z): ``alpha`` [1/s] surface slope,
+    ``beta`` [m/s^2] reaching gain, ``ki`` [1/s^2] integral gain, ``int_max`` [m/s^2]
+    bound on |k_i sigma|, ``ref_acc`` [m/s^2] peak acceleration of the reference plan,
+    ``gamma_alpha`` [1/(m^2 s)], ``gamma_beta`` [1/(m s^2)] learning rates, bounds on the
+    adapted values as multiples of their nominal (``adapt_min``, ``adapt_max``),
+    ``leak`` [1/s] pull back to nominal, ``nn_a`` the tanh shape a of eq. 3.21.
+    Attitude loop (``_rp`` roll/pitch, ``_yaw``): ``att_alpha`` [1/s], ``att_beta``
+    [rad/s^2], ``att_phi`` [rad/s] boundary-layer width; ``att_ref_omega`` [rad/s] is the
+    2nd-order attitude-reference frequency. ``tilt_max_deg`` [deg]. Flags: see module doc.
+    """
+
+    alpha_xy: float = _f(4.0, _POS)
+    alpha_z: float = _f(5.0, _POS)
+    beta_xy: float = _f(4.0, _POS)
+    beta_z: float = _f(10.0, _POS)
+    ki_xy: float = _f(4.0, _NONNEG)
+    ki_z: float = _f(4.0, _NONNEG)
+    int_max_xy: float = _f(3.0, _POS)
+    int_max_z: float = _f(4.0, _POS)
+    ref_acc_xy: float = _f(2.2, _POS)
+    ref_acc_z: float = _f(4.5, _POS)
+    gamma_alpha_xy: float = _f(100.0, _NONNEG)
+    gamma_alpha_z: float = _f(0.5, _NONNEG)
+    gamma_beta_xy: float = _f(100.0, _NONNEG)
+    gamma_beta_z: float = _f(4.0, _NONNEG)
+    adapt_min: float = _f(0.5, _POS)
+    adapt_max: float = _f(2.0, _POS)
+    leak: float = _f(1.0, _NONNEG)
+    nn_a: float = _f(1.0, _POS)
+    att_alpha_rp: float = _f(6.0, _POS)
+    att_beta_rp: float = _f(20.0, _POS)
+    att_phi_rp: float = _f(0.5, _POS)
+    att_alpha_yaw: float = _f(4.0, _POS)
+    att_beta_yaw: float = _f(20.0, _POS)
+    att_phi_yaw: float = _f(0.5, _POS)
+    att_ref_omega: float = _f(20.0, _POS)
+    att_raw_angles: float = _f(1.0, _FLAG)
+    tilt_max_deg: float = _f(40.0, {"gt": 0.0, "lt": 80.0})
+    use_integral: float = _f(1.0, _FLAG)
+    use_beta_nn: float = _f(1.0, _FLAG)
+    use_alpha_nn: float = _f(1.0, _FLAG)
+    use_smooth_ref: float = _f(1.0, _FLAG)
+    use_boundary_layer: float = _f(1.0, _FLAG)
+    use_antiwindup: float = _f(1.0, _FLAG)
+    use_lag_comp: float = _f(1.0, _FLAG)
+
+    def __post_init__(self) -> None:
+        for name in (*FLAGS, "att_raw_angles"):
+            if getattr(self, name) not in (0.0, 1.0):
+                raise ValueError(f"extra_gains.smc_nn_plus.{name}: must be 0 or 1")
+        if not self.adapt_min <= 1.0 <= self.adapt_max:
+            raise ValueError("extra_gains.smc_nn_plus.adapt_min/adapt_max: need min <= 1 <= max")
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else (hi if x > hi else x)
+
+
+def _solve4(m: list[list[float]], r: list[float]) -> list[float]:
+    """Gauss-Jordan solve of a 4x4 system (import-time helper, plain floats)."""
+    a = [row[:] + [r[i]] for i, row in enumerate(m)]
+    for c in range(4):
+        piv = max(range(c, 4), key=lambda k: abs(a[k][c]))
+        a[c], a[piv] = a[piv], a[c]
+        f = a[c][c]
+        a[c] = [v / f for v in a[c]]
+        for k in range(4):
+            if k != c:
+                g = a[k][c]
+                a[k] = [vk - g * vc for vk, vc in zip(a[k], a[c], strict=True)]
+    return [a[k][4] for k in range(4)]
+
+
+#: End conditions d, d', d'', d''' = 0 at tau = T of the septic, in the terms
+#: b_k = c_k T^k (k = 4..7); rows of its inverse map the scaled residuals to b_4..b_7.
+_SEPTIC_M = [
+    [1.0, 1.0, 1.0, 1.0],
+    [4.0, 5.0, 6.0, 7.0],
+    [12.0, 20.0, 30.0, 42.0],
+    [24.0, 60.0, 120.0, 210.0],
+]
+_SEPTIC_INV = tuple(
+    tuple(col)
+    for col in zip(
+        *[_solve4(_SEPTIC_M, [1.0 if i == j else 0.0 for i in range(4)]) for j in range(4)],
+        strict=True,
+    )
+)
+#: Peak |acceleration| of the rest-to-rest septic over distance D in time T: 7.513 D / T^2.
+_SEPTIC_PEAK = 7.5132
+
+
+class PositionReferenceModel:
+    """Smooth reference of one position axis: the raw reference plus a decaying deviation.
+
+    The output is p_r + d (and v_r + d', a_r + d''). Whatever the raw reference does that
+    its own derivatives did not predict (a set-point jump, a velocity jump at a corner)
+    is moved into the deviation d, and a 7th-order polynomial plan then takes d and its
+    first three derivatives to zero in time T, chosen so that the plan's peak acceleration
+    is ``acc_max``: T = sqrt(7.51 |d| / acc_max) for a jump from rest (and no less than
+    ``t_min_s`` or 2 |d'| / acc_max). Jerk is continuous, so the attitude reference (which
+    follows the acceleration) has a continuous rate and the torques get no impulse. A step
+    of D thus becomes a motion without overshoot that arrives exactly after T (1 m at
+    3 m/s^2: 1.58 s); a smooth, consistent reference (p_r' = v_r, v_r' = a_r) passes
+    unchanged and without lag. On its first call the plan starts at the vehicle.
+
+    Parameters
+    ----------
+    acc_max_m_s2 : float
+        Peak acceleration of a plan [m/s^2].
+    t_min_s : float
+        Shortest plan [s].
+    """
+
+    __slots__ = ("acc_max", "t_min", "c", "T", "tau", "_prev", "_init")
+
+    def __init__(self, acc_max_m_s2: float, t_min_s: float = 0.2):
+        if not acc_max_m_s2 > 0.0:
+            raise ValueError(f"acc_max must be > 0, got {acc_max_m_s2}")
+        self.acc_max = acc_max_m_s2
+        self.t_min = t_min_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan; the next call starts at the vehicle."""
+        self.c = (0.0,) * 8
+        self.T = 0.0
+        self.tau = 0.0
+        self._prev = (0.0, 0.0, 0.0)
+        self._init = False
+
+    def _deviation(self) -> tuple[float, float, float, float]:
+        """(d, d', d'', d''') of the current plan at its time tau."""
+        if self.tau >= self.T:
+            return (0.0, 0.0, 0.0, 0.0)
+        c0, c1, c2, c3, c4, c5, c6, c7 = self.c
+        t = self.tau
+        d = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * (c5 + t * (c6 + t * c7))))))
+        v = c1 + t * (
+            2.0 * c2
+            + t * (3.0 * c3 + t * (4.0 * c4 + t * (5.0 * c5 + t * (6.0 * c6 + t * 7.0 * c7))))
+        )
+        a = 2.0 * c2 + t * (
+            6.0 * c3 + t * (12.0 * c4 + t * (20.0 * c5 + t * (30.0 * c6 + t * 42.0 * c7)))
+        )
+        j = 6.0 * c3 + t * (24.0 * c4 + t * (60.0 * c5 + t * (120.0 * c6 + t * 210.0 * c7)))
+        return (d, v, a, j)
+
+    def _plan(self, d0: float, v0: float, a0: float, j0: float) -> None:
+        """Septic from (d0, v0, a0, j0) to rest at 0; duration from the peak acceleration."""
+        am = self.acc_max
+        T = max(self.t_min, math.sqrt(_SEPTIC_PEAK * abs(d0) / am), 2.0 * abs(v0) / am)
+        c = [d0, v0, 0.5 * a0, j0 / 6.0]
+        r = (
+            -(c[0] + T * (c[1] + T * (c[2] + T * c[3]))),
+            -(c[1] + T * (2.0 * c[2] + T * 3.0 * c[3])) * T,
+            -(2.0 * c[2] + 6.0 * c[3] * T) * T * T,
+            -6.0 * c[3] * T * T * T,
+        )
+        tk = T**4
+        for k in range(4):
+            row = _SEPTIC_INV[k]
+            c.append((row[0] * r[0] + row[1] * r[1] + row[2] * r[2] + row[3] * r[3]) / tk)
+            tk *= T
+        self.c = tuple(c)
+        self.T = T
+        self.tau = 0.0
+
+    def update(
+        self, p_r: float, v_r: float, a_r: float, dt_s: float, x0: float, v0: float
+    ) -> tuple[float, float, float]:
+        """Advance by ``dt_s`` [s]; return the shaped (position, velocity, acceleration).
+
+        ``p_r``, ``v_r``, ``a_r``: raw reference [m, m/s, m/s^2]; ``x0``, ``v0``: the
+        vehicle's position [m] and velocity [m/s], used only on the first call.
+        """
+        if not self._init:
+            self._init = True
+            self._plan(x0 - p_r, v0 - v_r, 0.0, 0.0)
+        elif dt_s > 0.0:
+            self.tau += dt_s
+            pp, vp, ap = self._prev
+            # the part of the raw reference its derivatives did not predict
+            jump_p = p_r - (pp + dt_s * vp + 0.5 * dt_s * dt_s * ap)
+            jump_v = v_r - (vp + dt_s * ap)
+            if abs(jump_p) > 1e-6 or abs(jump_v) > 1e-4:
+                d, dv, da, dj = self._deviation()
+                self._plan(d - jump_p, dv - jump_v, da, dj)
+        self._prev = (p_r, v_r, a_r)
+        d, dv, da, _ = self._deviation()
+        return (p_r + d, v_r + dv, a_r + da)
+
+
+class SmcNnPlusPosition:
+    """Improved SMC-NN position loop: Reference -> AttitudeCommand.
+
+    Parameters
+    ----------
+    config : QuadConfig
+        Nominal airframe (m, g, max thrust), ``limits.thrust_*``, ``nn.activation``.
+    gains : SmcNnPlusGains
+        Validated ``extra_gains.smc_nn_plus``.
+    """
+
+    def __init__(self, config: QuadConfig, gains: SmcNnPlusGains):
+        af = config.airframe
+        self.gains = gains
+        self.mass_kg = af.mass_kg
+        self.g_m_s2 = af.gravity_m_s2
+        self.thrust_min_n = config.limits.thrust_min_frac * af.max_thrust_n
+        self.thrust_max_n = config.limits.thrust_max_frac * af.max_thrust_n
+        self.tilt_max_rad = math.radians(gains.tilt_max_deg)
+        g = gains
+        self.alpha0 = (g.alpha_xy, g.alpha_xy, g.alpha_z)
+        self.beta0 = (g.beta_xy, g.beta_xy, g.beta_z)
+        self.ki = (g.ki_xy, g.ki_xy, g.ki_z) if g.use_integral else (0.0, 0.0, 0.0)
+        self.int_max = (g.int_max_xy, g.int_max_xy, g.int_max_z)
+        self.gamma_a = (
+            (g.gamma_alpha_xy, g.gamma_alpha_xy, g.gamma_alpha_z) if g.use_alpha_nn else None
+        )
+        self.gamma_b = (g.gamma_beta_xy, g.gamma_beta_xy, g.gamma_beta_z) if g.use_beta_nn else None
+        self.kind = config.nn.activation
+        self.smooth = bool(g.use_smooth_ref)
+        self.antiwindup = bool(g.use_antiwindup)
+        self.raw_angles = bool(g.att_raw_angles)
+        self.att_ref = AttitudeReference(
+            AttitudeReferenceConfig(
+                method="second_order" if self.smooth else "filtered",
+                filter_n_rad_s=config.attitude_reference.filter_n_rad_s,
+                omega_n_rad_s=g.att_ref_omega,
+            )
+        )
+        acc = (g.ref_acc_xy, g.ref_acc_xy, g.ref_acc_z)
+        self._ref = tuple(PositionReferenceModel(a) for a in acc)
+        self.reset()
+
+    def reset(self) -> None:
+        """Nominal alpha/beta, zero integrators, fresh reference filters."""
+        self.alpha = list(self.alpha0)
+        self.beta = list(self.beta0)
+        self.sigma = [0.0, 0.0, 0.0]
+        self._sat = [0, 0, 0]  # sign of the last saturation per axis (0 = none)
+        self._t_prev: float | None = None
+        self.att_ref.reset()
+        for f in self._ref:
+            f.reset()
+        self._internals: dict[str, float] = {}
+
+    def internals(self) -> dict[str, float]:
+        """s_i, alpha_i, beta_i, sigma_i of the last update."""
+        return self._internals
+
+    def update(self, t_s: float, state: VehicleState, reference: Reference) -> AttitudeCommand:
+        """One position-loop step at ``t_s`` [s]; ``valid=False`` on non-finite output."""
+        dt = 0.0 if self._t_prev is None else t_s - self._t_prev
+        if dt < 0.0:
+            dt = 0.0
+        self._t_prev = t_s
+        pos = state.pos_enu_m
+        vel = state.vel_enu_m_s
+        rp = reference.pos_enu_m
+        rv = reference.vel_enu_m_s
+        ra = reference.acc_enu_m_s2
+        alpha, beta, sigma, ki = self.alpha, self.beta, self.sigma, self.ki
+        o = [0.0, 0.0, 0.0]
+        s_out = [0.0, 0.0, 0.0]
+        for i in range(3):
+            if self.smooth:
+                xd, vd, ad = self._ref[i].update(rp[i], rv[i], ra[i], dt, pos[i], vel[i])
+            else:
+                xd, vd, ad = rp[i], rv[i], ra[i]
+            e = xd - pos[i]  # eq. 3.3 error, e = x_d - x
+            de = vd - vel[i]
+            if ki[i] > 0.0 and dt > 0.0:
+                sat = self._sat[i]
+                if not (self.antiwindup and sat != 0 and sat * e > 0.0):
+                    sig = sigma[i] + e * dt  # integral of the error
+                    if self.antiwindup:
+                        lim = self.int_max[i] / ki[i]
+                        sig = _clip(sig, -lim, lim)
+                    sigma[i] = sig
+            a_i = alpha[i]
+            s = a_i * e + de + ki[i] * sigma[i]  # eq. 3.3 + integral term (section 5.3)
+            r = _tanh(s)  # reaching law eq. 3.6
+            o[i] = a_i * de + ki[i] * e + ad + beta[i] * r  # eq. 3.13 O_i (+ k_i e)
+            s_out[i] = s
+            if dt > 0.0:
+                self._adapt(i, e, s, r, dt)
+        psi_d = reference.yaw_rad
+        u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(  # eq. 3.16, 3.19
+            self.mass_kg,
+            self.g_m_s2,
+            o[0],
+            o[1],
+            o[2],
+            psi_d,
+            self.tilt_max_rad,
+            self.thrust_min_n,
+            self.thrust_max_n,
+        )
+        if self.antiwindup and (phi_d != phi_raw or theta_d != theta_raw):
+            # tilt limit active: keep the vertical demand (altitude first), eq. 3.18 row 3
+            oz_g = o[2] + self.g_m_s2
+            if oz_g < 0.1 * self.g_m_s2:
+                oz_g = 0.1 * self.g_m_s2
+            u1 = _clip(
+                self.mass_kg * oz_g / (math.cos(phi_d) * math.cos(theta_d)),
+                self.thrust_min_n,
+                self.thrust_max_n,
+            )
+        self._mark_saturation(o, u1, phi_d, theta_d, phi_raw, theta_raw, psi_d)
+        p, t, dp, dtt, ddp, ddt = self.att_ref.update(t_s, phi_d, theta_d)
+        if self.smooth and self.raw_angles:
+            # the angles themselves go through unfiltered (no lag); the filter supplies
+            # only their derivatives (the angles are smooth: smooth reference, smooth law)
+            p, t = phi_d, theta_d
+        self._internals = {
+            "s_x": s_out[0],
+            "s_y": s_out[1],
+            "s_z": s_out[2],
+            "alpha_x": alpha[0],
+            "alpha_y": alpha[1],
+            "alpha_z": alpha[2],
+            "beta_x": beta[0],
+            "beta_y": beta[1],
+            "beta_z": beta[2],
+            "sigma_x": sigma[0],
+            "sigma_y": sigma[1],
+            "sigma_z": sigma[2],
+        }
+        if not _isfinite(u1 + p + t + dp + dtt + ddp + ddt + psi_d):
+            return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
+        return AttitudeCommand(
+            u1,
+            (p, t, psi_d),
+            (dp, dtt, reference.yaw_rate_rad_s),
+            (ddp, ddt, reference.yaw_acc_rad_s2),
+        )
+
+    def _adapt(self, i: int, e: float, s: float, r: float, dt: float) -> None:
+        """NN updates of alpha_i (eq. 3.20-3.25, corrected) and beta_i (section 5.3)."""
+        g = self.gains
+        lo, hi = g.adapt_min, g.adapt_max
+        if self.gamma_a is not None or self.gamma_b is not None:
+            fp = activation_derivative(s, self.kind, g.nn_a)  # f'(H), H = s (eq. 3.20)
+        if self.gamma_a is not None:
+            a0 = self.alpha0[i]
+            da = self.gamma_a[i] * e * e * fp - g.leak * (self.alpha[i] - a0)  # eq. 3.23-3.24
+            self.alpha[i] = _clip(self.alpha[i] + dt * da, lo * a0, hi * a0)
+        if self.gamma_b is not None:
+            b0 = self.beta0[i]
+            db = self.gamma_b[i] * e * r * fp - g.leak * (self.beta[i] - b0)  # beta by the NN
+            self.beta[i] = _clip(self.beta[i] + dt * db, lo * b0, hi * b0)
+
+    def _mark_saturation(
+        self,
+        o: list[float],
+        u1: float,
+        phi_d: float,
+        theta_d: float,
+        phi_raw: float,
+        theta_raw: float,
+        psi_d: float,
+    ) -> None:
+        """Record per axis the sign of the demand that the tilt/thrust limits cut off."""
+        sat = self._sat
+        tilt_cut = phi_d != phi_raw or theta_d != theta_raw
+        sat[0] = (1 if o[0] > 0.0 else -1) if tilt_cut else 0
+        sat[1] = (1 if o[1] > 0.0 else -1) if tilt_cut else 0
+        if u1 >= self.thrust_max_n:
+            sat[2] = 1
+        elif u1 <= self.thrust_min_n or o[2] + self.g_m_s2 <= 0.1 * self.g_m_s2:
+            sat[2] = -1
+        else:
+            sat[2] = 0
+
+
+class SmcNnPlusAttitude:
+    """Attitude SMC with a boundary layer and the eq. 3.2 coupling terms compensated.
+
+    s = alpha e' ... as eq. 3.3 on (phi, theta, psi); U = I [alpha e' + x_d'' +
+    beta sat(s / Phi) - coupling] (eq. 3.10-3.12 with the reaching law eq. 3.6 replaced
+    by a boundary layer of width Phi, and the known (I_y - I_z)/I_x theta' psi' etc. of
+    eq. 3.2 cancelled).
+    """
+
+    def __init__(self, config: QuadConfig, gains: SmcNnPlusGains):
+        self.inertia = config.airframe.inertia_kg_m2
+        g = gains
+        self.alpha = (g.att_alpha_rp, g.att_alpha_rp, g.att_alpha_yaw)
+        self.beta = (g.att_beta_rp, g.att_beta_rp, g.att_beta_yaw)
+        self.inv_phi = (1.0 / g.att_phi_rp, 1.0 / g.att_phi_rp, 1.0 / g.att_phi_yaw)
+        self.lag_s = config.airframe.motor.time_constant_s if g.use_lag_comp else 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous demand (used by the motor-lag lead)."""
+        self._u_prev: list[float] | None = None
+        self._t_prev = 0.0
+
+    def update(self, t_s: float, state: VehicleState, command: AttitudeCommand) -> TorqueCommand:
+        """Torques (U2, U3, U4) [N m], body FLU."""
+        if not command.valid:
+            return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
+        phi, theta, psi = state.euler_rad
+        d = euler_rates_from_body_rates(state.euler_rad, state.rate_flu_rad_s)  # eq. 2.12
+        ref = command.euler_rad
+        dref = command.euler_rate_rad_s
+        ddref = command.euler_acc_rad_s2
+        e = (ref[0] - phi, ref[1] - theta, wrap_pi(ref[2] - psi))
+        ixx, iyy, izz = self.inertia
+        coupling = (  # eq. 3.2 rows 8, 10, 12 (drag and rotor gyro unknown: left out)
+            (iyy - izz) / ixx * d[1] * d[2],
+            (izz - ixx) / iyy * d[0] * d[2],
+            (ixx - iyy) / izz * d[0] * d[1],
+        )
+        u = [0.0, 0.0, 0.0]
+        for i in range(3):
+            de = dref[i] - d[i]
+            a = self.alpha[i]
+            s = a * e[i] + de  # eq. 3.3 on the attitude
+            k = s * self.inv_phi[i]
+            r = -1.0 if k < -1.0 else (1.0 if k > 1.0 else k)  # boundary layer sat(s/Phi)
+            u[i] = a * de + ddref[i] + self.beta[i] * r - coupling[i]  # eq. 3.10-3.12
+        lead = self.lag_s
+        prev = self._u_prev
+        dt = t_s - self._t_prev
+        self._u_prev = u
+        self._t_prev = t_s
+        if lead > 0.0 and prev is not None and dt > 0.0:
+            # motor-lag lead: the rotors follow their command with T_m, so command
+            # u + T_m u' to get u at the airframe (u' by the difference of two updates)
+            k = lead / dt
+            uc = (u[0] + k * (u[0] - prev[0]), u[1] + k * (u[1] - prev[1]),
+                  u[2] + k * (u[2] - prev[2]))  # fmt: skip
+        else:
+            uc = (u[0], u[1], u[2])
+        tau = (ixx * uc[0], iyy * uc[1], izz * uc[2])
+        if not _isfinite(tau[0] + tau[1] + tau[2] + command.thrust_n):
+            return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
+        return TorqueCommand(command.thrust_n, tau)
+
+
+def thesis_attitude_with_plus_gains(config: QuadConfig, gains: SmcNnPlusGains):
+    """The thesis's attitude SMC (eq. 3.10-3.12, tanh reaching) with the plus gains."""
+    smc = config.smc
+    new = SmcGains(
+        x=smc.x,
+        y=smc.y,
+        z=smc.z,
+        phi=AxisGains(gains.att_alpha_rp, gains.att_beta_rp),
+        theta=AxisGains(gains.att_alpha_rp, gains.att_beta_rp),
+        psi=AxisGains(gains.att_alpha_yaw, gains.att_beta_yaw),
+    )
+    return SmcAttitudeController(dataclasses.replace(config, smc=new))
+
+
+def build_smc_nn_plus(config: QuadConfig, gains: SmcNnPlusGains | None = None) -> Cascade:
+    """Registry factory (``--controller smc-nn-plus``); ``gains`` overrides the YAML."""
+    if gains is None:
+        gains = gains_from_extra(config, "smc_nn_plus", SmcNnPlusGains)
+    att = (
+        SmcNnPlusAttitude(config, gains)
+        if gains.use_boundary_layer
+        else thesis_attitude_with_plus_gains(config, gains)
+    )
+    return Cascade("smc-nn-plus", SmcNnPlusPosition(config, gains), att)

@@ -1,0 +1,161 @@
+"""The only socket code of the offboard link: a thin wrapper around pymavlink's mavutil.
+
+It moves messages and nothing else: open a pymavlink URL, send a message, wait for and
+drain received messages, keep a ``.tlog`` of both directions, and optionally sign.
+
+URLs (pymavlink style): ``udpin:127.0.0.1:14540`` (default; bind and answer the sender),
+``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, and serial as
+``/dev/ttyACM0,921600``.
+
+The ``.tlog`` is pymavlink's standard telemetry-log format: for each message an
+8-byte big-endian microsecond UNIX timestamp followed by the raw MAVLink packet, so
+``mavlogdump.py`` and MAVExplorer read it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import select
+import struct
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """32-byte MAVLink 2 signing key from a file.
+
+    The file holds either 32 raw bytes, 64 hex digits, or a passphrase (its SHA-256 is
+    the key, as MAVProxy's ``signing setup PASSPHRASE`` does). Raises ValueError.
+    """
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.decode("utf-8", "strict").strip()
+    if not text:
+        raise ValueError(f"{path}: empty signing key file")
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+def split_url(url: str) -> tuple[str, int | None]:
+    """(device, baud) of a pymavlink URL; serial URLs are ``DEVICE,BAUD``."""
+    if "," in url and not url.startswith(("udp", "tcp")):
+        dev, baud = url.rsplit(",", 1)
+        return dev, int(baud)
+    return url, None
+
+
+class Transport:
+    """A MAVLink connection with a tlog of every message sent and received.
+
+    Parameters
+    ----------
+    url : str
+        pymavlink URL.
+    source_system, source_component : int
+        Our ids.
+    tlog_path : path or None
+        Where to write the ``.tlog``.
+    signing_key : bytes or None
+        32-byte key: sign everything we send and accept only signed messages.
+    clock : callable
+        Wall-clock (UNIX seconds) used for the tlog timestamps.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        source_system: int,
+        source_component: int,
+        tlog_path: str | Path | None = None,
+        signing_key: bytes | None = None,
+        clock: Callable[[], float] = time.time,
+    ):
+        device, baud = split_url(url)
+        kwargs: dict = {"source_system": source_system, "source_component": source_component}
+        if baud is not None:
+            kwargs["baud"] = baud
+        self.conn = mavutil.mavlink_connection(device, dialect="common", **kwargs)
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self.url = url
+        self._clock = clock
+        self._tlog = open(tlog_path, "wb") if tlog_path is not None else None  # noqa: SIM115
+        self.sent = 0
+        self.received = 0
+        self.rejected_unsigned = 0
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("MAVLink 2 signing key must be 32 bytes")
+            self.conn.setup_signing(
+                signing_key,
+                sign_outgoing=True,
+                allow_unsigned_callback=self._allow_unsigned,
+                link_id=1,
+            )
+
+    def _allow_unsigned(self, mav: object, msg_id: int) -> bool:
+        self.rejected_unsigned += 1
+        return False
+
+    def fileno(self) -> int:
+        """The underlying descriptor (for select)."""
+        return self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
+
+    def send(self, msg: object) -> None:
+        """Encode (and sign) a pymavlink message and write it."""
+        self.conn.mav.send(msg)
+        self.sent += 1
+        if self._tlog is not None:
+            self._log(msg.get_msgbuf())  # type: ignore[attr-defined]
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` [s] until data is readable; True if readable."""
+        if timeout_s <= 0.0:
+            timeout_s = 0.0
+        try:
+            r, _, _ = select.select([self.fileno()], [], [], timeout_s)
+        except (OSError, ValueError):
+            return False
+        return bool(r)
+
+    def drain(self, limit: int = 500) -> list:
+        """Every message already received (non-blocking), in arrival order."""
+        out = []
+        for _ in range(limit):
+            try:
+                m = self.conn.recv_msg()
+            except (OSError, ConnectionError):
+                break
+            if m is None:
+                break
+            if m.get_type() == "BAD_DATA":
+                continue
+            self.received += 1
+            if self._tlog is not None:
+                self._log(m.get_msgbuf())
+            out.append(m)
+        return out
+
+    def _log(self, buf: bytes | bytearray) -> None:
+        usec = int(self._clock() * 1e6) & ~3
+        assert self._tlog is not None
+        self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
+
+    def close(self) -> None:
+        """Close the link and the tlog."""
+        try:
+            self.conn.close()
+        finally:
+            if self._tlog is not None:
+                self._tlog.close()
+                self._tlog = None

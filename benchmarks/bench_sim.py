@@ -1,0 +1,150 @@
+"""Closed-loop real-time factor and controller cost, for every registered controller.
+
+Run: ``python benchmarks/bench_sim.py [--duration 30] [--repeats 3] [--kernel auto]``
+
+For each controller that imports:
+
+* **real-time factor**: simulated seconds per wall second of :func:`sitl_plant.simulate
+  .simulate` on the ``step`` scenario lengthened to ``--duration`` s (default 30 s), plant
+  at 1 kHz and control at 1 kHz, full logging and metrics included (best and median
+  of ``--repeats``), and the same per CPU second of this process ("RTF cpu", robust
+  to other processes competing for the cores);
+* **us/update**: median and 90th percentile of one ``Cascade.update`` call (position
+  and attitude loop, output records included), timed in batches of 100 calls over the
+  states and references of that closed-loop run, so the inputs are realistic.
+
+It also prints the cost of the other parts of one loop iteration (plant step,
+allocation, reference sample, state conversion) so the budget can be read off:
+50x real time at 1 kHz is 20 us per iteration for everything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+from autopilot.config import load_quad_config
+from autopilot.control.allocation import Allocator
+from autopilot.control.registry import controller_names, make_controller
+from autopilot.mission.reference import MissionReference
+from autopilot.types import Reference, VehicleState
+from sitl_plant import dynamics
+from sitl_plant.scenario import load_scenario
+from sitl_plant.simulate import simulate
+
+
+def _inputs(result) -> list[tuple[float, VehicleState, Reference]]:
+    lg = result.log
+    out = []
+    for i in range(len(lg.t_s)):
+        t = float(lg.t_s[i])
+        vs = VehicleState(
+            t,
+            tuple(lg.pos_enu_m[i].tolist()),
+            tuple(lg.vel_enu_m_s[i].tolist()),
+            tuple(lg.q_flu_to_enu[i].tolist()),
+            tuple(lg.rate_flu_rad_s[i].tolist()),
+            tuple(lg.euler_rad[i].tolist()),
+            tuple(lg.acc_enu_m_s2[i].tolist()),
+        )
+        ref = Reference(
+            t,
+            tuple(lg.ref_pos_enu_m[i].tolist()),
+            tuple(lg.ref_vel_enu_m_s[i].tolist()),
+            (0.0, 0.0, 0.0),
+            float(lg.ref_yaw_rad[i]),
+        )
+        out.append((t, vs, ref))
+    return out
+
+
+def _update_us(ctrl, inputs, batch: int = 100) -> tuple[float, float]:
+    ctrl.reset()
+    per_call = []
+    update = ctrl.update
+    clock = time.perf_counter
+    for j in range(0, len(inputs) - batch, batch):
+        chunk = inputs[j : j + batch]
+        t0 = clock()
+        for t, vs, ref in chunk:
+            update(t, vs, ref)
+        per_call.append((clock() - t0) / batch * 1e6)
+    per_call.sort()
+    return statistics.median(per_call), per_call[int(0.9 * (len(per_call) - 1))]
+
+
+def _component_us(cfg, scenario, n: int = 20000) -> dict[str, float]:
+    params = dynamics.PlantParams(cfg.airframe)
+    st = dynamics.initial_state((0.0, 0.0, 2.0), 0.0, hover=True, params=params)
+    alloc = Allocator(cfg.airframe)
+    mref = MissionReference(scenario.mission)
+    make = make_controller("smc-nn", cfg)
+    out = make.update(0.0, dynamics.to_vehicle_state(st), mref.sample(12.0))
+    rc = alloc.allocate(out.torque)
+    clock = time.perf_counter
+    res = {}
+    t0 = clock()
+    for _ in range(n):
+        dynamics.step(params, st, rc, 0.001)
+    res[f"plant step ({params.kernel_in_use})"] = (clock() - t0) / n * 1e6
+    t0 = clock()
+    for _ in range(n):
+        alloc.allocate(out.torque)
+    res["allocation"] = (clock() - t0) / n * 1e6
+    t0 = clock()
+    for k in range(n):
+        mref.sample(12.0 + k * 1e-3)
+    res["mission reference sample"] = (clock() - t0) / n * 1e6
+    t0 = clock()
+    for _ in range(n):
+        dynamics.to_vehicle_state(st)
+    res["to_vehicle_state"] = (clock() - t0) / n * 1e6
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scenario", default="step")
+    ap.add_argument("--kernel", choices=("auto", "python", "numba"), default="auto")
+    args = ap.parse_args()
+    if args.kernel == "python":
+        os.environ[dynamics.NO_NUMBA_ENV] = "1"
+    cfg = load_quad_config()
+    scen = load_scenario(args.scenario, [f"duration_s={args.duration}"])
+    print(f"scenario {scen.name}, {args.duration:g} s, plant 1 kHz, control 1 kHz")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"{'controller':14s} {'RTF best':>9s} {'RTF median':>11s} {'RTF cpu':>8s} "
+        f"{'us/update p50':>14s} {'p90':>7s}  status"
+    )
+    for name in controller_names():
+        try:
+            make_controller(name, cfg)
+        except ImportError as exc:
+            print(f"{name:14s} skipped ({exc})")
+            continue
+        rtfs, cpu_rtfs = [], []
+        result = None
+        for _ in range(args.repeats):
+            ctrl = make_controller(name, cfg)
+            t0, c0 = time.perf_counter(), time.process_time()
+            result = simulate(scen, cfg, ctrl)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            rtfs.append(result.sim_time_s / wall)
+            cpu_rtfs.append(result.sim_time_s / cpu)
+        p50, p90 = _update_us(make_controller(name, cfg), _inputs(result))
+        print(
+            f"{name:14s} {max(rtfs):9.1f} {statistics.median(rtfs):11.1f} {max(cpu_rtfs):8.1f} "
+            f"{p50:14.2f} {p90:7.2f}  {result.status}"
+        )
+    print("per-iteration parts [us]:")
+    for k, v in _component_us(cfg, scen).items():
+        print(f"  {k:28s} {v:6.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,352 @@
+"""``sitl-plant run``: the plant as a PX4-compatible HIL simulator (+ the virtual Pixhawk).
+
+``--autopilot virtual`` (default) starts our virtual Pixhawk
+(:mod:`sitl_plant.vehicle.runner`) in a thread and links it to the plant by the HIL
+wire contract over loopback (UDP, or TCP with ``--hil-tcp``). ``--autopilot external``
+runs the plant alone, for a real PX4 SITL / HITL or any autopilot that speaks PX4's
+simulator protocol. The contract and the PX4 command lines are in ``docs/hil.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import math
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.config import load_quad_config
+from autopilot.control.allocation import MOTOR_ORDERS, motor_order
+from autopilot.frames import yaw_ned_to_enu
+from autopilot.yamlio import ConfigError
+from sitl_plant.dynamics import PlantParams, initial_state
+from sitl_plant.hil.runner import HilPlant, RunnerConfig
+from sitl_plant.hil.transport import TcpServer, UdpClient, parse_host_port
+from sitl_plant.sensors import PROFILES, SensorConfig, SensorSuite
+
+LOG = logging.getLogger("sitl_plant.run")
+
+VEHICLE_MODULE = "sitl_plant.vehicle.runner"
+DEFAULT_UDP = "127.0.0.1:14560"
+DEFAULT_TCP_PORT = 4560
+_SC = SensorConfig()  # defaults of the sensor configuration
+
+
+def _floats(n: int):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers") from None
+        if len(vals) != n or not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(f"expected {n} finite comma-separated numbers")
+        return vals
+
+    return parse
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    """The plant's options (shared by ``run`` and anything embedding the plant)."""
+    link = p.add_argument_group("HIL link (see docs/hil.md)")
+    link.add_argument(
+        "--hil-udp",
+        metavar="HOST:PORT",
+        default=DEFAULT_UDP,
+        help="UDP: send to the autopilot here, take answers on the sending socket "
+        f"(default {DEFAULT_UDP}, PX4's 'simulator_mavlink start -u 14560')",
+    )
+    link.add_argument(
+        "--hil-udp-bind", metavar="HOST:PORT", default="127.0.0.1:0", help="our UDP address"
+    )
+    link.add_argument(
+        "--hil-tcp",
+        metavar="[HOST:]PORT",
+        nargs="?",
+        const=str(DEFAULT_TCP_PORT),
+        default=None,
+        help=f"be a TCP server instead (default 127.0.0.1:{DEFAULT_TCP_PORT}; PX4 connects)",
+    )
+    link.add_argument(
+        "--autopilot-sysid", type=int, default=1, help="accept only this system id (0 = any)"
+    )
+    loop = p.add_argument_group("loop")
+    loop.add_argument(
+        "--lockstep",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="PX4 lockstep (default) or free-running real time",
+    )
+    loop.add_argument(
+        "--speed", type=float, default=1.0, help="x real time; 0 = as fast as possible (lockstep)"
+    )
+    loop.add_argument("--sensor-rate-hz", type=float, default=250.0, help="HIL_SENSOR rate")
+    loop.add_argument("--physics-dt-ms", type=float, default=1.0, help="physics substep")
+    loop.add_argument(
+        "--state-rate-hz", type=float, default=50.0, help="HIL_STATE_QUATERNION (0 = off)"
+    )
+    loop.add_argument("--duration", type=float, default=0.0, help="sim seconds (0 = forever)")
+    loop.add_argument(
+        "--lockstep-timeout", type=float, default=1.0, help="wall s before re-sending a frame"
+    )
+    world = p.add_argument_group("vehicle and world")
+    world.add_argument("--config", default=None, help="airframe YAML (default quad_thesis.yaml)")
+    world.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
+    )
+    world.add_argument(
+        "--motor-order",
+        choices=sorted(MOTOR_ORDERS),
+        default=None,
+        help="output -> rotor mapping (default: thesis_plus for '+', px4_quad_x for 'x')",
+    )
+    world.add_argument("--mass-scale", type=float, default=1.0, help="true mass / nominal")
+    world.add_argument(
+        "--initial-pos", type=_floats(3), default=(0.0, 0.0, 0.0), metavar="E,N,U",
+        help="initial position [m] ENU around home",
+    )  # fmt: skip
+    world.add_argument(
+        "--initial-heading-deg", type=float, default=0.0, help="initial heading (0 = north, CW)"
+    )
+    world.add_argument(
+        "--hover-start", action="store_true", help="start airborne with rotors at hover speed"
+    )
+    world.add_argument("--home-lat", type=float, default=_SC.home_lat_deg)
+    world.add_argument("--home-lon", type=float, default=_SC.home_lon_deg)
+    world.add_argument("--home-alt", type=float, default=_SC.home_alt_m, help="m AMSL")
+    world.add_argument("--mag-intensity-gauss", type=float, default=_SC.mag_intensity_gauss)
+    world.add_argument("--mag-inclination-deg", type=float, default=_SC.mag_inclination_deg)
+    world.add_argument("--mag-declination-deg", type=float, default=_SC.mag_declination_deg)
+    sens = p.add_argument_group("sensors")
+    sens.add_argument(
+        "--sensors", choices=sorted(PROFILES), default="default", help="noise profile"
+    )
+    sens.add_argument("--seed", type=int, default=0, help="noise seed")
+    sens.add_argument("--gps-rate-hz", type=float, default=10.0)
+    sens.add_argument("--gps-delay-ms", type=float, default=0.0)
+
+
+def add_parser(subparsers) -> None:
+    """Register ``sitl-plant run``."""
+    p = subparsers.add_parser(
+        "run",
+        help="the plant as a PX4 HIL simulator (with the virtual Pixhawk by default)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--autopilot",
+        choices=("virtual", "external"),
+        default="virtual",
+        help="virtual: also run our virtual Pixhawk; external: the plant alone",
+    )
+    p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING, ...")
+    add_plant_arguments(p)
+    _add_vehicle_arguments(p)
+    p.set_defaults(func=main)
+
+
+# ----------------------------------------------------------------------------- vehicle glue
+def _vehicle_module():
+    """The virtual Pixhawk runner, or None if it is not installed."""
+    try:
+        return importlib.import_module(VEHICLE_MODULE)
+    except ModuleNotFoundError as exc:
+        if exc.name not in (VEHICLE_MODULE, "sitl_plant.vehicle"):
+            raise
+        return None
+
+
+def _vehicle_parser(mod) -> argparse.ArgumentParser:
+    vp = argparse.ArgumentParser(prog="virtual Pixhawk", add_help=False)
+    mod.add_arguments(vp)
+    return vp
+
+
+#: dests of vehicle options copied into ``run`` (filled by :func:`_add_vehicle_arguments`)
+_VEHICLE_DESTS_KEY = "_vehicle_dests"
+
+
+def _add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
+    """Expose the vehicle's own options in ``run`` (those whose names the plant does not
+    use already; shared names, e.g. ``--config``, are given the plant's value)."""
+    mod = _vehicle_module()
+    if mod is None or not hasattr(mod, "add_arguments"):
+        return
+    vp = _vehicle_parser(mod)
+    group = p.add_argument_group("virtual Pixhawk (--autopilot virtual)")
+    taken = set(p._option_string_actions)  # noqa: SLF001 - argparse has no public view
+    mine = {a.dest for a in p._actions}  # noqa: SLF001
+    copied = []
+    for action in vp._actions:  # noqa: SLF001
+        if not action.option_strings or any(o in taken for o in action.option_strings):
+            continue
+        if action.dest in mine:
+            continue
+        group._add_action(action)  # noqa: SLF001
+        copied.append(action.dest)
+    p.set_defaults(**{_VEHICLE_DESTS_KEY: tuple(copied)})
+
+
+def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str) -> argparse.Namespace:
+    """The vehicle's arguments: its defaults, then the HIL link the plant uses (the
+    vehicle binds the UDP address the plant sends to, or connects to the plant's TCP
+    server), the plant's motor order and airframe, and the vehicle options given to
+    ``run``."""
+    vp = _vehicle_parser(mod)
+    opts = vp._option_string_actions  # noqa: SLF001
+    argv: list[str] = []
+    if args.hil_tcp is not None:
+        host, port = parse_host_port(args.hil_tcp)
+        if "--hil-tcp" not in opts:
+            raise ValueError("the virtual Pixhawk has no --hil-tcp option: use UDP")
+        argv += ["--hil-tcp", f"{host}:{port}"]
+    elif "--hil-udp" in opts:
+        host, port = parse_host_port(args.hil_udp)
+        argv += ["--hil-udp", f"{host}:{port}"]
+    if "--motor-order" in opts:
+        argv += ["--motor-order", motor_order_name]
+    vns = vp.parse_args(argv)
+    for dest in getattr(args, _VEHICLE_DESTS_KEY, ()):
+        setattr(vns, dest, getattr(args, dest))
+    # one airframe for both sides unless the vehicle's is given on its own
+    if args.config is not None and getattr(vns, "airframe", "absent") is None:
+        vns.airframe = Path(args.config)
+    # the plant's --set overrides, for a vehicle that reads them (``vns.set``)
+    vns.set = list(args.set or [])
+    if args.set and not getattr(mod, "READS_CONFIG_OVERRIDES", False):
+        LOG.warning(
+            "--set %s applies to the plant only; the virtual Pixhawk loads its airframe "
+            "file unmodified", " ".join(args.set),
+        )  # fmt: skip
+    return vns
+
+
+def _airframe_and_order(args: argparse.Namespace):
+    """(QuadConfig, motor-order name, motor order) from ``run``'s arguments."""
+    quad = load_quad_config(args.config, overrides=args.set or None)
+    geometry = quad.airframe.geometry
+    name = args.motor_order or ("thesis_plus" if geometry == "plus" else "px4_quad_x")
+    return quad, name, motor_order(name, geometry)
+
+
+# ----------------------------------------------------------------------------- main
+def build_plant(args: argparse.Namespace, transport) -> HilPlant:
+    """A :class:`HilPlant` from ``run``'s arguments (raises ConfigError / ValueError)."""
+    quad, order_name, order = _airframe_and_order(args)
+    af = quad.airframe
+    params = PlantParams(af, mass_scale=args.mass_scale)
+    state = initial_state(
+        tuple(args.initial_pos),
+        yaw_ned_to_enu(math.radians(args.initial_heading_deg)),
+        hover=args.hover_start,
+        params=params,
+    )
+    if not args.sensor_rate_hz > 0:
+        raise ValueError("--sensor-rate-hz must be > 0")
+    period_us = round(1e6 / args.sensor_rate_hz)
+    sensor_cfg = SensorConfig(
+        home_lat_deg=args.home_lat,
+        home_lon_deg=args.home_lon,
+        home_alt_m=args.home_alt,
+        mag_intensity_gauss=args.mag_intensity_gauss,
+        mag_inclination_deg=args.mag_inclination_deg,
+        mag_declination_deg=args.mag_declination_deg,
+        gps_rate_hz=args.gps_rate_hz,
+        gps_delay_s=args.gps_delay_ms * 1e-3,
+    )
+    sensors = SensorSuite(
+        PROFILES[args.sensors], sensor_cfg, np.random.default_rng(args.seed), period_us * 1e-6
+    )
+    cfg = RunnerConfig(
+        sensor_period_us=period_us,
+        physics_dt_s=args.physics_dt_ms * 1e-3,
+        lockstep=args.lockstep,
+        speed=args.speed,
+        state_interval_us=round(1e6 / args.state_rate_hz) if args.state_rate_hz > 0 else -1,
+        lockstep_timeout_s=args.lockstep_timeout,
+        autopilot_system_id=args.autopilot_sysid,
+        motor_order=order,
+        duration_s=args.duration,
+        home=(args.home_lat, args.home_lon, args.home_alt),
+    )
+    LOG.info(
+        "airframe %s (%s), motor order %s, hover throttle %.3f (mass x%g), sensors %s (seed %d)",
+        quad.name, af.geometry, order_name, _hover_throttle(params), args.mass_scale,
+        args.sensors, args.seed,
+    )  # fmt: skip
+    return HilPlant(params, state, sensors, af.motor, transport, cfg)
+
+
+def _hover_throttle(params: PlantParams) -> float:
+    """Throttle [0..1] at which the true plant hovers (PX4's MPC_THR_HOVER)."""
+    return params.airframe.motor.throttle_from_omega(params.hover_omega_rpm)
+
+
+def make_transport(args: argparse.Namespace):
+    """UdpClient (default) or TcpServer (``--hil-tcp``) from ``run``'s arguments."""
+    if args.hil_tcp is not None:
+        return TcpServer(parse_host_port(args.hil_tcp))
+    return UdpClient(parse_host_port(args.hil_udp), parse_host_port(args.hil_udp_bind))
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the plant (and the virtual Pixhawk); returns the exit status."""
+    logging.basicConfig(
+        level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    vehicle = None
+    if args.autopilot == "virtual":
+        vehicle = _vehicle_module()
+        if vehicle is None or not hasattr(vehicle, "run_vehicle"):
+            print(
+                f"error: --autopilot virtual needs {VEHICLE_MODULE}.run_vehicle, which is not "
+                "available in this installation; use --autopilot external with a PX4 SITL",
+                file=sys.stderr,
+            )
+            return 2
+    try:
+        transport = make_transport(args)
+    except (OSError, ValueError) as exc:
+        print(f"error: HIL link: {exc}", file=sys.stderr)
+        return 2
+    try:
+        plant = build_plant(args, transport)
+        vns = None
+        if vehicle is not None:
+            vns = vehicle_namespace(args, vehicle, _airframe_and_order(args)[1])
+    except (ConfigError, ValueError) as exc:
+        transport.close()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+    status = {"vehicle": 0}
+    thread = None
+    if vehicle is not None:
+
+        def run_vehicle() -> None:
+            try:
+                status["vehicle"] = int(vehicle.run_vehicle(vns, stop) or 0)
+            except Exception:  # the plant must still stop cleanly
+                LOG.exception("virtual Pixhawk crashed")
+                status["vehicle"] = 1
+            finally:
+                stop.set()
+
+        thread = threading.Thread(target=run_vehicle, name="virtual-pixhawk", daemon=True)
+        thread.start()
+    try:
+        rc = plant.run(stop)
+    except KeyboardInterrupt:
+        rc = 0
+    finally:
+        stop.set()
+        transport.close()
+        if thread is not None:
+            thread.join(5.0)
+    return rc or status["vehicle"]

@@ -1,0 +1,239 @@
+"""``sitl-plant sim SCENARIO``: fly one scenario in process and print its metrics.
+
+    sitl-plant sim step                       # SMC-NN on the thesis step, beside Table 4.3
+    sitl-plant sim step --controller smc --set smc.x.alpha=0.3
+    sitl-plant sim step-wind --json           # exactly one JSON object on stdout
+    sitl-plant sim track --plot out/          # PNGs of Figs 4.2-4.16
+
+``--set key.path=value`` overrides the quad config (``config/quad_thesis.yaml``); a key
+starting with ``scenario.`` overrides the scenario file instead
+(``--set scenario.world.mass_scale=1.3``). Exit status: 0 ran to the end, 1 diverged or
+invalid command, 2 bad arguments or configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from typing import Any
+
+from autopilot.config import QuadConfig, load_quad_config
+from autopilot.control.registry import controller_names, make_controller
+from autopilot.yamlio import ConfigError
+from sitl_plant.metrics import AXES, TORQUES
+from sitl_plant.scenario import Scenario, load_scenario
+from sitl_plant.simulate import SimResult, simulate
+
+#: Table 4.3 of the thesis: per controller and axis (reach/settling s, overshoot %, SSE m).
+THESIS_TABLE_4_3: dict[str, dict[str, tuple[float, float, float]]] = {
+    "smc-nn": {"x": (4.750, 1.4, 0.002), "y": (4.328, 2.1, 0.002), "z": (3.240, 0.47, 0.014)},
+    "smc": {"x": (16.070, 0.0, 0.002), "y": (23.367, 0.0, 0.008), "z": (3.310, 0.47, 0.014)},
+}
+#: Scenarios for which Table 4.3 applies.
+THESIS_SCENARIOS = ("step",)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``sim``."""
+    p = subparsers.add_parser(
+        "sim",
+        help="fly one scenario in process and print its metrics",
+        description=__doc__.splitlines()[0],
+    )
+    add_common_arguments(p)
+    p.add_argument(
+        "--controller",
+        choices=controller_names(),
+        default=None,
+        help="controller (default: the scenario's)",
+    )
+    p.set_defaults(func=main)
+
+
+def add_common_arguments(p: argparse.ArgumentParser) -> None:
+    """SCENARIO, --set, --config, --plot, --json (shared with ``compare``)."""
+    p.add_argument("scenario", help="a name in config/scenarios/ (e.g. step) or a YAML path")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a quad-config key (e.g. smc.x.alpha=0.3); 'scenario.KEY=VALUE' "
+        "overrides the scenario file",
+    )
+    p.add_argument("--config", default=None, help="quad config YAML (default: quad_thesis)")
+    p.add_argument("--plot", metavar="DIR", default=None, help="write PNG figures to DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object only")
+
+
+def load_inputs(args: argparse.Namespace) -> tuple[QuadConfig, Scenario]:
+    """Quad config and scenario with the ``--set`` overrides split between them."""
+    quad_sets = [s for s in args.set if not s.startswith("scenario.")]
+    scen_sets = [s[len("scenario.") :] for s in args.set if s.startswith("scenario.")]
+    config = load_quad_config(args.config, quad_sets or None)
+    scenario = load_scenario(args.scenario, scen_sets or None)
+    return config, scenario
+
+
+def run_timed(scenario: Scenario, config: QuadConfig, controller: str) -> tuple[SimResult, float]:
+    """:func:`simulate` plus its wall time [s] (the runner owns the clock)."""
+    ctrl = make_controller(controller, config)
+    t0 = time.perf_counter()
+    result = simulate(scenario, config, ctrl)
+    return result, time.perf_counter() - t0
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def result_json(result: SimResult, wall_time_s: float) -> dict[str, Any]:
+    """The documented JSON object of one run (non-finite numbers become null)."""
+    m = result.metrics
+    metrics: dict[str, Any] = {}
+    tilt = None
+    chat: dict[str, Any] = {}
+    if m is not None:
+        metrics = {k: {kk: _finite(vv) for kk, vv in m.axes[k].as_dict().items()} for k in AXES}
+        tilt = _finite(m.max_tilt_deg)
+        chat = {k: _finite(m.chattering[k]) for k in TORQUES}
+    return {
+        "scenario": result.scenario,
+        "controller": result.controller,
+        "status": result.status,
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": wall_time_s,
+        "metrics": metrics,
+        "max_tilt_deg": tilt,
+        "chattering": chat,
+    }
+
+
+def fmt(v: float | None, nd: int = 3) -> str:
+    """A number for the table, '-' for None / non-finite."""
+    if v is None or not math.isfinite(v):
+        return "-"
+    return f"{v:.{nd}f}"
+
+
+def metric_rows(result: SimResult) -> list[tuple[str, str]]:
+    """(label, formatted value) rows of one run, in table order."""
+    m = result.metrics
+    rows: list[tuple[str, str]] = []
+    for key, label, nd in (
+        ("reach_s", "reach {} [s]", 3),
+        ("overshoot_pct", "overshoot {} [%]", 2),
+        ("sse_m", "sse {} [m]", 4),
+        ("rms_m", "rms {} [m]", 4),
+    ):
+        for ax in AXES:
+            v = None if m is None else getattr(m.axes[ax], key)
+            rows.append((label.format(ax), fmt(v, nd)))
+    rows.append(("max tilt [deg]", fmt(None if m is None else m.max_tilt_deg, 2)))
+    for k in TORQUES:
+        rows.append((f"chattering {k} [N m/s]", fmt(None if m is None else m.chattering[k], 3)))
+    return rows
+
+
+def thesis_rows(controller: str) -> dict[str, str]:
+    """Table 4.3 values by row label (empty if the thesis has no column for it)."""
+    t = THESIS_TABLE_4_3.get(controller)
+    if t is None:
+        return {}
+    out = {}
+    for ax in AXES:
+        reach, ov, sse = t[ax]
+        out[f"reach {ax} [s]"] = fmt(reach, 3)
+        out[f"overshoot {ax} [%]"] = fmt(ov, 2)
+        out[f"sse {ax} [m]"] = fmt(sse, 4)
+    return out
+
+
+def format_table(header: list[str], rows: list[list[str]]) -> str:
+    """A plain aligned text table."""
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    lines = [
+        "  ".join(
+            h.ljust(w) if i == 0 else h.rjust(w)
+            for i, (h, w) in enumerate(zip(header, widths, strict=True))
+        )
+    ]
+    lines.append("  ".join("-" * w for w in widths))
+    for r in rows:
+        lines.append(
+            "  ".join(
+                c.ljust(w) if i == 0 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+        )
+    return "\n".join(lines)
+
+
+def summary_line(result: SimResult, wall_time_s: float) -> str:
+    """One line: status, simulated and wall time, real-time factor."""
+    rtf = result.sim_time_s / wall_time_s if wall_time_s > 0 else math.inf
+    return (
+        f"{result.scenario} / {result.controller}: {result.status} ({result.message}); "
+        f"{result.sim_time_s:g} s simulated in {wall_time_s:.2f} s ({rtf:.0f}x real time)"
+    )
+
+
+def write_plots(
+    scenario: Scenario, config: QuadConfig, main_result: SimResult, out_dir: str
+) -> list[str]:
+    """Run the companions the figures need (SMC, SMC-NN, PID, sigmoid) and write PNGs."""
+    from sitl_plant.plots import write_thesis_figures
+
+    runs = {main_result.controller: main_result}
+    for name in ("smc", "smc-nn", "pid"):
+        if name not in runs:
+            runs[name] = simulate(scenario, config, name)
+    act = {}
+    for activation in ("tanh", "sigmoid"):
+        if config.nn.activation == activation:
+            act[activation] = runs["smc-nn"]
+        else:
+            nn = dataclasses.replace(config.nn, activation=activation)
+            act[activation] = simulate(scenario, dataclasses.replace(config, nn=nn), "smc-nn")
+    paths = write_thesis_figures(runs, out_dir, main=main_result.controller, activation_runs=act)
+    return [str(p) for p in paths]
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``sim``; see the module docstring for the exit status."""
+    try:
+        config, scenario = load_inputs(args)
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"sitl-plant sim: {exc}", file=sys.stderr)
+        return 2
+    controller = args.controller or scenario.controller
+    try:
+        result, wall = run_timed(scenario, config, controller)
+    except (ImportError, ValueError) as exc:
+        print(f"sitl-plant sim: cannot run controller {controller!r}: {exc}", file=sys.stderr)
+        return 2
+    if args.plot:
+        paths = write_plots(scenario, config, result, args.plot)
+        print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result_json(result, wall)))
+    else:
+        print(summary_line(result, wall))
+        thesis = thesis_rows(controller) if scenario.name in THESIS_SCENARIOS else {}
+        header = ["metric", "ours"]
+        if thesis:
+            header.append(f"Table 4.3 ({controller.upper()})")
+        rows = []
+        for label, value in metric_rows(result):
+            row = [label, value]
+            if thesis:
+                row.append(thesis.get(label, ""))
+            rows.append(row)
+        print(format_table(header, rows))
+    return 0 if result.status == "ok" else 1

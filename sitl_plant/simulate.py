@@ -1,0 +1,374 @@
+"""The in-process closed loop: one readable loop, top to bottom.
+
+    environment -> plant -> state -> reference -> controller -> allocation -> plant
+
+The plant steps at ``plant_dt_s`` (1 ms); the controller runs every
+``round(1 / (control_rate_hz * plant_dt_s))`` plant steps and its rotor command is held in
+between (zero-order hold). The simulation starts ``lead_s`` before the mission's step
+(or path) onset, hovering at the point the mission holds just before it, so the first
+``lead_s`` seconds are the "position held just before" of the metrics.
+
+This module is pure (no clock, no I/O, deterministic): callers that want the wall time
+measure it around :func:`simulate`. It ends with an explicit :attr:`SimResult.status`:
+
+``"ok"``
+    ran to the end;
+``"diverged"``
+    a non-finite state, a position error above ``DIVERGED_ERROR_M`` or a tilt past 90 deg;
+``"invalid_command"``
+    the controller returned ``valid=False`` (the loop stops; the last command held is the
+    allocator's safe minimum).
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+from array import array
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopilot.config import QuadConfig
+from autopilot.control.allocation import Allocator
+from autopilot.control.base import Cascade
+from autopilot.control.registry import make_controller
+from autopilot.mission.reference import MissionReference
+from autopilot.types import RotorCommand
+from sitl_plant import dynamics
+from sitl_plant.metrics import FlightMetrics, flight_metrics
+from sitl_plant.scenario import Scenario, build_environment, build_plant_params
+
+#: Position error [m] beyond which a run is declared diverged.
+DIVERGED_ERROR_M = 50.0
+
+
+@dataclass(frozen=True)
+class SimLog:
+    """Everything logged at the control rate (N samples). Frames and units in names.
+
+    Attributes
+    ----------
+    t_s : ndarray (N,)
+        Simulation time [s] (0 = start; the onset is at ``SimResult.onset_s``).
+    pos_enu_m, vel_enu_m_s, acc_enu_m_s2 : ndarray (N, 3)
+        True position, velocity, acceleration (ENU).
+    q_flu_to_enu : ndarray (N, 4)
+        Attitude quaternion (w, x, y, z), FLU -> ENU.
+    vel_flu_m_s : ndarray (N, 3)
+        Body velocities (u, v, w) [m/s] (Fig. 4.8).
+    euler_rad : ndarray (N, 3)
+        (phi, theta, psi) [rad] (Fig. 4.7).
+    rate_flu_rad_s : ndarray (N, 3)
+        Body rates (p, q, r) [rad/s] (Fig. 4.9).
+    ref_pos_enu_m, ref_vel_enu_m_s : ndarray (N, 3)
+        Reference position / velocity (ENU).
+    ref_yaw_rad : ndarray (N,)
+        psi_d [rad].
+    att_ref_rad : ndarray (N, 3)
+        Attitude reference sent to the attitude loop (phi_d, theta_d, psi_d) [rad].
+    thrust_n : ndarray (N,)
+        U1 [N] commanded.
+    torque_flu_n_m : ndarray (N, 3)
+        (U2, U3, U4) [N m] commanded (Fig. 4.10).
+    omega_cmd_rpm, omega_rpm : ndarray (N, 4)
+        Allocated rotor command and actual rotor speeds [rpm].
+    saturated : ndarray (N,) bool
+        Allocation gave up part of the demand.
+    internals : dict[str, ndarray (N,)]
+        Controller internals (alpha_x, s_x, ...; Fig. 4.11).
+    """
+
+    t_s: np.ndarray
+    pos_enu_m: np.ndarray
+    vel_enu_m_s: np.ndarray
+    acc_enu_m_s2: np.ndarray
+    q_flu_to_enu: np.ndarray
+    vel_flu_m_s: np.ndarray
+    euler_rad: np.ndarray
+    rate_flu_rad_s: np.ndarray
+    ref_pos_enu_m: np.ndarray
+    ref_vel_enu_m_s: np.ndarray
+    ref_yaw_rad: np.ndarray
+    att_ref_rad: np.ndarray
+    thrust_n: np.ndarray
+    torque_flu_n_m: np.ndarray
+    omega_cmd_rpm: np.ndarray
+    omega_rpm: np.ndarray
+    saturated: np.ndarray
+    internals: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Outcome of one run.
+
+    Attributes
+    ----------
+    scenario : str
+        Scenario name.
+    controller : str
+        Controller name.
+    status : "ok" | "diverged" | "invalid_command"
+        How the run ended (see module docstring).
+    message : str
+        Human-readable detail of the status.
+    sim_time_s : float
+        Simulated time actually run [s].
+    onset_s : float
+        Step/path onset in simulation time [s].
+    hold_enu_m : tuple[float, float, float]
+        Position held before the onset [m] (ENU).
+    log : SimLog
+        The logged signals.
+    metrics : FlightMetrics | None
+        None if the log ends before the onset.
+    """
+
+    scenario: str
+    controller: str
+    status: str
+    message: str
+    sim_time_s: float
+    onset_s: float
+    hold_enu_m: tuple[float, float, float]
+    log: SimLog
+    metrics: FlightMetrics | None
+
+
+def simulate(
+    scenario: Scenario,
+    config: QuadConfig,
+    controller: str | Cascade | None = None,
+    *,
+    log_every: int = 1,
+) -> SimResult:
+    """Fly ``scenario`` with ``controller`` (name, instance, or the scenario's default).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Mission, world, duration, rates (see :mod:`sitl_plant.scenario`).
+    config : QuadConfig
+        Airframe and gains the *controller* knows (the plant is scaled by the scenario).
+    controller : str | Cascade | None
+        Registered name, a ready controller, or None for ``scenario.controller``.
+    log_every : int
+        Log every n-th control step (1 = all).
+    """
+    # ---------------------------------------------------------------- set-up
+    ctrl = (
+        make_controller(controller or scenario.controller, config)
+        if not isinstance(controller, Cascade)
+        else controller
+    )
+    ctrl.reset()
+    params = build_plant_params(scenario, config)
+    environment = build_environment(scenario)
+    allocator = Allocator(config.airframe)
+    mission_ref = MissionReference(scenario.mission)
+    hold = mission_ref.pre_step_hold
+    if hold is None:
+        raise ValueError(f"scenario {scenario.name!r}: the mission has no step or path onset")
+    lead = min(scenario.lead_s, hold.t_onset_s - hold.t_start_s)
+    t_mission0 = hold.t_onset_s - lead  # mission time at simulation time 0
+    t_metrics_end = _onset_item_end(mission_ref, hold.t_onset_s) - t_mission0
+    dt = scenario.plant_dt_s
+    ratio = max(1, round(1.0 / (scenario.control_rate_hz * dt)))
+    n_steps = round(scenario.duration_s / dt)
+    state = dynamics.initial_state(hold.pos_enu_m, hold.yaw_rad, hover=True, params=params)
+    sample = mission_ref.sample
+    update = ctrl.update
+    allocate = allocator.allocate
+    plant_step = dynamics.step
+    disturbance_at = environment.disturbance_at
+    to_vehicle_state = dynamics.to_vehicle_state
+    isfinite = math.isfinite
+    log = _LogBuffers()
+    rotor: RotorCommand | None = None  # set on the first step (k = 0 is a control step)
+    k_end = n_steps
+    status, message = "ok", f"ran {scenario.duration_s:g} s"
+
+    # ---------------------------------------------------------------- the loop
+    with _gc_paused():  # the loop keeps no cycles alive; a GC pass only costs time
+        for k in range(n_steps):
+            t = k * dt
+            if k % ratio == 0:
+                vs = to_vehicle_state(state)  # ideal sensors: the true state
+                ref = sample(t_mission0 + t)
+                out = update(t, vs, ref)
+                if not (out.attitude.valid and out.torque.valid):
+                    status, message = "invalid_command", f"controller output invalid at t={t:.3f} s"
+                    k_end = k
+                    break
+                rotor = allocate(out.torque)
+                if (k // ratio) % log_every == 0:
+                    log.add(vs, ref, out, rotor, state.omega_rpm)
+                px, py, pz = vs.pos_enu_m
+                rx, ry, rz = ref.pos_enu_m
+                err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
+                qw, qx, qy, qz = vs.q_flu_to_enu
+                if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+                    status = "diverged"
+                    message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                    k_end = k
+                    break
+            state = plant_step(params, state, rotor, dt, disturbance_at(t))
+    sim_time = k_end * dt
+
+    # ---------------------------------------------------------------- results
+    log = log.to_log()
+    metrics = None
+    if len(log.t_s) and log.t_s[-1] >= lead:
+        w = log.t_s <= t_metrics_end + 1e-9  # the step/path item only, not what follows
+        metrics = flight_metrics(
+            log.t_s[w],
+            log.pos_enu_m[w],
+            log.ref_pos_enu_m[w],
+            log.euler_rad[w],
+            log.torque_flu_n_m[w],
+            lead,
+            hold.pos_enu_m,
+            scenario.band_m,
+        )
+    return SimResult(
+        scenario.name, ctrl.name, status, message, sim_time, lead, hold.pos_enu_m, log, metrics
+    )
+
+
+@contextmanager
+def _gc_paused():
+    """Pause the cyclic garbage collector (if enabled) for the loop, then restore it.
+
+    The loop allocates many short-lived records and keeps none of them, so reference
+    counting frees everything; the generational passes would only re-scan the heap
+    (about 20 % of the loop's time). Results are unaffected.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _onset_item_end(mission_ref: MissionReference, t_onset_s: float) -> float:
+    """Mission time [s] at which the item that starts at the onset (step/path) ends."""
+    segs = mission_ref.segments
+    item = next(s.item_index for s in segs if s.t0_s >= t_onset_s)
+    return max(s.t1_s for s in segs if s.item_index == item)
+
+
+class _LogBuffers:
+    """Flat float buffers filled in the loop (no per-sample objects kept alive: cheap for
+    the allocator and the garbage collector), viewed as numpy arrays at the end."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.t = array("d")
+        self.v3 = {
+            k: array("d")
+            for k in ("pos", "vel", "acc", "euler", "rate", "rpos", "rvel", "att", "torque")
+        }
+        self.v4 = {k: array("d") for k in ("q", "cmd", "omega")}
+        self.s = {k: array("d") for k in ("ryaw", "thrust", "sat")}
+        self.internal_names: tuple[str, ...] | None = None
+        self.internals = array("d")
+        # bound append/extend methods, unpacked once per sample in add() (hot loop)
+        v3, v4, sc = self.v3, self.v4, self.s
+        self._sinks = (
+            self.t.append,
+            *(v3[k].extend for k in ("pos", "vel", "acc", "euler", "rate", "rpos", "rvel")),
+            v3["att"].extend,
+            v3["torque"].extend,
+            *(v4[k].extend for k in ("q", "cmd", "omega")),
+            *(sc[k].append for k in ("ryaw", "thrust", "sat")),
+        )
+
+    def add(self, vs, ref, out, rotor, omega) -> None:
+        """Append one control sample (state, reference, controller output, rotors)."""
+        (t, pos, vel, acc, eul, rate, rpos, rvel, att, tor, q, cmd, om, ryaw, thr, sat) = (
+            self._sinks
+        )
+        self.n += 1
+        t(vs.t_s)
+        pos(vs.pos_enu_m)
+        vel(vs.vel_enu_m_s)
+        acc(vs.acc_enu_m_s2)
+        eul(vs.euler_rad)
+        rate(vs.rate_flu_rad_s)
+        rpos(ref.pos_enu_m)
+        rvel(ref.vel_enu_m_s)
+        torque = out.torque
+        att(out.attitude.euler_rad)
+        tor(torque.torque_flu_n_m)
+        q(vs.q_flu_to_enu)
+        cmd(rotor.omega_rpm)
+        om(omega)
+        ryaw(ref.yaw_rad)
+        thr(torque.thrust_n)
+        sat(rotor.saturated)
+        internals = out.internals
+        if self.internal_names is None:
+            self.internal_names = tuple(internals)
+        if len(internals) == len(self.internal_names):
+            self.internals.extend(internals.values())
+        else:  # a controller changed its internals' keys: keep the log rectangular
+            self.internals.extend(internals.get(k, math.nan) for k in self.internal_names)
+
+    def to_log(self) -> SimLog:
+        n = self.n
+
+        def a1(buf: array) -> np.ndarray:
+            return np.frombuffer(buf, dtype=float).copy()
+
+        def a3(key: str) -> np.ndarray:
+            return a1(self.v3[key]).reshape(n, 3)
+
+        def a4(key: str) -> np.ndarray:
+            return a1(self.v4[key]).reshape(n, 4)
+
+        names = self.internal_names or ()
+        block = a1(self.internals).reshape(n, len(names))
+        vel = a3("vel")
+        q = a4("q")
+        return SimLog(
+            t_s=a1(self.t),
+            pos_enu_m=a3("pos"),
+            vel_enu_m_s=vel,
+            acc_enu_m_s2=a3("acc"),
+            q_flu_to_enu=q,
+            vel_flu_m_s=_rotate_inverse(q, vel),
+            euler_rad=a3("euler"),
+            rate_flu_rad_s=a3("rate"),
+            ref_pos_enu_m=a3("rpos"),
+            ref_vel_enu_m_s=a3("rvel"),
+            ref_yaw_rad=a1(self.s["ryaw"]),
+            att_ref_rad=a3("att"),
+            thrust_n=a1(self.s["thrust"]),
+            torque_flu_n_m=a3("torque"),
+            omega_cmd_rpm=a4("cmd"),
+            omega_rpm=a4("omega"),
+            saturated=a1(self.s["sat"]) > 0.5,
+            internals={k: block[:, i].copy() for i, k in enumerate(names)},
+        )
+
+
+def _rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R(q)^T v row by row (ENU -> FLU), q (N, 4) as (w, x, y, z), v (N, 3)."""
+    if len(q) == 0:
+        return np.zeros((0, 3))
+    w, x, y, z = q.T
+    r = np.empty((len(q), 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return np.einsum("nji,nj->ni", r, v)

@@ -1,0 +1,226 @@
+"""The virtual Pixhawk's parameter store and the MAVLink PARAM protocol (pure).
+
+PX4 conventions mirrored from the real v1.14.3 log (``/work/shared/reference``):
+
+* PARAM_VALUE carries ``param_count`` and ``param_index`` (index of the parameter in
+  the sorted list); a PARAM_REQUEST_READ by name answers with ``param_index`` set.
+* INT32 parameters (``param_type`` 6) travel *bytewise*: the int's four bytes are
+  reinterpreted as a float32 (PX4 and MAVSDK do this; the log shows COM_RC_IN_MODE = 1
+  as 1.4e-45). REAL32 parameters (type 9) travel as plain floats.
+* A PARAM_SET of an unknown name is ignored (PX4 sends nothing); a value outside
+  [min, max] or non-finite is refused and the current value is echoed back.
+
+No sockets, no clock, no files: :meth:`ParamStore.to_json` / :meth:`ParamStore.load_json`
+exchange text; the runner decides whether and where to persist it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+
+#: MAV_PARAM_TYPE values
+PARAM_TYPE_INT32 = 6
+PARAM_TYPE_REAL32 = 9
+
+
+@dataclass(frozen=True, slots=True)
+class ParamDef:
+    """One parameter's definition.
+
+    Attributes
+    ----------
+    name : str
+        PX4 name (at most 16 characters).
+    default : float
+        Default value (integer-valued for INT32 parameters).
+    param_type : int
+        :data:`PARAM_TYPE_INT32` or :data:`PARAM_TYPE_REAL32`.
+    min_value, max_value : float
+        Accepted range (inclusive).
+    description : str
+        Unit and meaning.
+    """
+
+    name: str
+    default: float
+    param_type: int = PARAM_TYPE_REAL32
+    min_value: float = -math.inf
+    max_value: float = math.inf
+    description: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    """A PARAM_VALUE message's fields (value already in wire encoding)."""
+
+    param_id: str
+    wire_value: float
+    param_type: int
+    param_count: int
+    param_index: int
+
+
+def default_param_defs(hover_throttle: float, airframe_id: int = 4001) -> list[ParamDef]:
+    """The parameters the virtual Pixhawk implements, with PX4's defaults.
+
+    Parameters
+    ----------
+    hover_throttle : float
+        Default MPC_THR_HOVER [0..1], the airframe's hover throttle
+        (:attr:`autopilot.config.Airframe.hover_throttle`), so that level attitude with
+        ``thrust = MPC_THR_HOVER`` hovers.
+    airframe_id : int
+        SYS_AUTOSTART value (4001 is PX4's generic quadrotor x; ours is a "+", see docs).
+    """
+    i, r = PARAM_TYPE_INT32, PARAM_TYPE_REAL32
+    return [
+        ParamDef("COM_DISARM_LAND", 2.0, r, -1.0, 20.0, "[s] auto-disarm after landing"),
+        ParamDef("COM_DISARM_PRFLT", 10.0, r, -1.0, 20.0, "[s] auto-disarm if not taking off"),
+        ParamDef("COM_OBL_RC_ACT", 0, i, 0, 7, "offboard-loss action (0 Position .. 7 Disarm)"),
+        ParamDef("COM_OF_LOSS_T", 1.0, r, 0.0, 60.0, "[s] offboard-loss timeout"),
+        ParamDef("MIS_TAKEOFF_ALT", 2.5, r, 0.0, 80.0, "[m] takeoff altitude above home"),
+        ParamDef("MPC_LAND_SPEED", 0.7, r, 0.6, 10.0, "[m/s] landing descent speed"),
+        ParamDef("MPC_THR_HOVER", hover_throttle, r, 0.1, 0.8, "[0..1] hover thrust"),
+        ParamDef("MPC_TKO_SPEED", 1.5, r, 1.0, 5.0, "[m/s] takeoff climb speed"),
+        ParamDef("MPC_XY_VEL_MAX", 12.0, r, 0.0, 20.0, "[m/s] max horizontal speed"),
+        ParamDef("MPC_Z_VEL_MAX_DN", 1.5, r, 0.5, 4.0, "[m/s] max descent speed"),
+        ParamDef("MPC_Z_VEL_MAX_UP", 3.0, r, 0.5, 8.0, "[m/s] max ascent speed"),
+        ParamDef("NAV_ACC_RAD", 2.0, r, 0.05, 200.0, "[m] waypoint acceptance radius"),
+        ParamDef("RTL_RETURN_ALT", 30.0, r, 0.0, 150.0, "[m] RTL return altitude"),
+        ParamDef("SYS_AUTOSTART", airframe_id, i, 0, 9999999, "airframe id"),
+    ]
+
+
+def float_to_wire(value: float, param_type: int) -> float:
+    """Encode a value for PARAM_VALUE/PARAM_SET (INT32 bytewise as float32)."""
+    if param_type == PARAM_TYPE_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def wire_to_float(wire: float, param_type: int) -> float:
+    """Decode a PARAM_SET value (INT32 bytewise) into the parameter's value."""
+    if param_type == PARAM_TYPE_INT32:
+        try:
+            return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+        except (OverflowError, struct.error):
+            return math.nan
+    return float(wire)
+
+
+class ParamStore:
+    """Named parameters with validation and the PARAM protocol.
+
+    Parameters
+    ----------
+    defs : list[ParamDef]
+        The parameters, in any order; the protocol index is the sorted-name order.
+    """
+
+    def __init__(self, defs: list[ParamDef]):
+        self._defs = {d.name: d for d in sorted(defs, key=lambda d: d.name)}
+        self._names = list(self._defs)
+        self._values = {d.name: float(d.default) for d in self._defs.values()}
+        self.rejected_sets = 0
+
+    # ------------------------------------------------------------------ plain access
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._values
+
+    @property
+    def names(self) -> list[str]:
+        """Parameter names in protocol-index order."""
+        return list(self._names)
+
+    def definition(self, name: str) -> ParamDef:
+        """The :class:`ParamDef` of ``name`` (KeyError if unknown)."""
+        return self._defs[name]
+
+    def set(self, name: str, value: float) -> bool:
+        """Set ``name`` to ``value`` if known, finite and in range; returns success."""
+        d = self._defs.get(name)
+        if d is None or not math.isfinite(value) or not (d.min_value <= value <= d.max_value):
+            self.rejected_sets += 1
+            return False
+        if d.param_type == PARAM_TYPE_INT32:
+            if value != int(value):
+                self.rejected_sets += 1
+                return False
+            value = float(int(value))
+        self._values[name] = float(value)
+        return True
+
+    def values(self) -> dict[str, float]:
+        """Copy of every value by name."""
+        return dict(self._values)
+
+    # ------------------------------------------------------------------ protocol
+    def value_message(self, name: str) -> ParamValue:
+        """PARAM_VALUE fields for ``name``."""
+        d = self._defs[name]
+        return ParamValue(
+            name,
+            float_to_wire(self._values[name], d.param_type),
+            d.param_type,
+            len(self._names),
+            self._names.index(name),
+        )
+
+    def handle_request_list(self) -> list[ParamValue]:
+        """PARAM_REQUEST_LIST -> every PARAM_VALUE in index order."""
+        return [self.value_message(n) for n in self._names]
+
+    def handle_request_read(self, param_id: str, param_index: int) -> list[ParamValue]:
+        """PARAM_REQUEST_READ: by index if ``param_index`` >= 0, else by name."""
+        if param_index >= 0:
+            if param_index < len(self._names):
+                return [self.value_message(self._names[param_index])]
+            return []
+        name = _clean_id(param_id)
+        return [self.value_message(name)] if name in self._defs else []
+
+    def handle_set(self, param_id: str, wire_value: float, param_type: int) -> list[ParamValue]:
+        """PARAM_SET -> PARAM_VALUE with the (new or unchanged) value; unknown name -> []."""
+        name = _clean_id(param_id)
+        d = self._defs.get(name)
+        if d is None:
+            self.rejected_sets += 1
+            return []
+        if param_type in (PARAM_TYPE_INT32, PARAM_TYPE_REAL32):
+            value = wire_to_float(wire_value, param_type)
+        else:  # other integer types are sent as plain floats by some GCSs
+            value = float(wire_value)
+        self.set(name, value)
+        return [self.value_message(name)]
+
+    # ------------------------------------------------------------------ persistence (text)
+    def to_json(self) -> str:
+        """Values that differ from their defaults, as JSON text."""
+        changed = {n: v for n, v in self._values.items() if v != float(self._defs[n].default)}
+        return json.dumps(changed, indent=1, sort_keys=True)
+
+    def load_json(self, text: str, source: str = "<params>") -> None:
+        """Apply values saved by :meth:`to_json`; ValueError naming ``source`` and key."""
+        try:
+            data = json.loads(text) if text.strip() else {}
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{source}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: expected a JSON object of name -> value")
+        for name, value in data.items():
+            if name not in self._defs:
+                raise ValueError(f"{source}: {name}: unknown parameter")
+            if not isinstance(value, int | float) or not self.set(name, float(value)):
+                raise ValueError(f"{source}: {name}: invalid value {value!r}")
+
+
+def _clean_id(param_id: str | bytes) -> str:
+    if isinstance(param_id, bytes):
+        param_id = param_id.decode("ascii", "replace")
+    return param_id.split("\x00", 1)[0].strip()

@@ -1,0 +1,1089 @@
+"""The virtual Pixhawk: a PX4-compatible vehicle on MAVLink, flying the plant through HIL.
+
+One composition loop, read top to bottom (:meth:`VirtualPixhawk._control_step`), run
+once per HIL_SENSOR (id 0), whose ``time_usec`` is the only clock::
+
+    HIL_SENSOR -> estimator (or HIL_STATE_QUATERNION with --ground-truth)
+               -> land detector -> commander (arming, modes, offboard-loss failsafe)
+               -> setpoint: OFFBOARD stream | navigator + position control | idle
+               -> attitude loop (PX4-like or thesis SMC) -> allocation -> throttle
+               -> HIL_ACTUATOR_CONTROLS (same time_usec)   + telemetry due in sim time
+
+Offboard/GCS links (:meth:`VirtualPixhawk.handle_link`) carry commands, SET_ATTITUDE_TARGET,
+the parameter and mission protocols, and receive telemetry.
+
+:class:`VirtualPixhawk` holds no sockets and reads no clock: bytes in, bytes out. The
+I/O lives in :func:`run_vehicle` (UDP/TCP sockets, wall-clock timeouts, persistence), which
+``sitl-plant run`` calls after :func:`add_arguments` has registered the options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from struct import error as struct_error
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from autopilot.config import QuadConfig, load_quad_config
+from autopilot.control.allocation import Allocator, motor_order, rotor_throttle, to_output_order
+from autopilot.frames import (
+    enu_to_ned,
+    euler_zyx_from_quat,
+    flu_to_frd,
+    frd_to_flu,
+    geodetic_to_ned,
+    ned_to_enu,
+    ned_to_geodetic,
+    q_flu_enu_to_frd_ned,
+    q_frd_ned_to_flu_enu,
+    quat_from_euler_zyx,
+    quat_rotate,
+)
+from autopilot.types import QUAT_IDENTITY, ZERO3, SensorSample, Vec3, VehicleState
+from sitl_plant.hil import codec as hil_codec
+from sitl_plant.vehicle import modes as md
+from sitl_plant.vehicle.attitude import make_attitude_loop
+from sitl_plant.vehicle.mission_server import MissionServer
+from sitl_plant.vehicle.modes import Commander, FlightMode, LandDetector, Readiness
+from sitl_plant.vehicle.offboard import (
+    MAV_TYPE_GENERIC,
+    AttitudeTarget,
+    OffboardMonitor,
+    parse_set_attitude_target,
+)
+from sitl_plant.vehicle.params import ParamStore, ParamValue, default_param_defs
+from sitl_plant.vehicle.position import GeoOrigin, Navigator, NavItem, PositionControl
+from sitl_plant.vehicle.signing import enable_signing, signing_counts
+from sitl_plant.vehicle.telemetry import (
+    KNOWN_STREAMS,
+    BatteryModel,
+    Snapshot,
+    StreamScheduler,
+    TelemetryBuilder,
+)
+
+LOG = logging.getLogger("sitl_plant.vehicle")
+M = mavlink2
+
+MISSION_MSG_IDS = frozenset(
+    {
+        M.MAVLINK_MSG_ID_MISSION_COUNT,
+        M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+        M.MAVLINK_MSG_ID_MISSION_ITEM,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST,
+        M.MAVLINK_MSG_ID_MISSION_ACK,
+        M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+        M.MAVLINK_MSG_ID_MISSION_SET_CURRENT,
+    }
+)
+G0 = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleConfig:
+    """Settings of the virtual Pixhawk (everything but the airframe).
+
+    Attributes
+    ----------
+    system_id, component_id : int
+        Our MAVLink address (PX4: 1/1).
+    offboard_system_id : int
+        Only SET_ATTITUDE_TARGET from this system is flown (0 = any; MAVSDK's default
+        ground-station id is 245).
+    motor_order : str
+        Preset of :data:`autopilot.control.allocation.MOTOR_ORDERS`.
+    attitude_loop : str
+        "px4" (quaternion P + rate PID) or "smc" (thesis attitude SMC).
+    ground_truth : bool
+        Use HIL_STATE_QUATERNION instead of the estimator.
+    lockstep_offboard : bool
+        Hold the HIL reply until the offboard setpoint answering the telemetry arrives.
+    lockstep_deadline_ms : float
+        Sim time the offboard answer may lag behind sim time before the reply is held [ms].
+    home : (lat_deg, lon_deg, alt_m)
+        Local-frame origin (same default as the plant and the estimator).
+    max_datagram_bytes : int
+        Larger link datagrams are dropped and counted.
+    max_commands_per_s : int
+        Commands accepted per second of sim time (a flood beyond is dropped and counted).
+    """
+
+    system_id: int = 1
+    component_id: int = 1
+    offboard_system_id: int = 245
+    motor_order: str = "thesis_plus"
+    attitude_loop: str = "px4"
+    ground_truth: bool = False
+    lockstep_offboard: bool = False
+    lockstep_deadline_ms: float = 10.0
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    max_datagram_bytes: int = 4096
+    max_commands_per_s: int = 200
+
+
+@dataclass(slots=True)
+class Link:
+    """One MAVLink link toward the offboard side: codec state, rates, signing, outbox."""
+
+    name: str
+    mav: mavlink2.MAVLink
+    scheduler: StreamScheduler = field(default_factory=StreamScheduler)
+    out: list[bytes] = field(default_factory=list)
+
+    def pack(self, msg: mavlink2.MAVLink_message) -> None:
+        """Encode ``msg`` with this link's sequence/signing and queue it."""
+        self.out.append(msg.pack(self.mav))
+
+
+def _counter(d: dict[str, int], key: str, n: int = 1) -> None:
+    d[key] = d.get(key, 0) + n
+
+
+class VirtualPixhawk:
+    """The vehicle's pure core: bytes in, bytes out, time from HIL_SENSOR.
+
+    Parameters
+    ----------
+    quad : QuadConfig
+        Airframe (allocation, thrust curve, hover throttle).
+    config : VehicleConfig
+        Addresses, loops, lockstep settings.
+    params : ParamStore, optional
+        Parameter store (default: :func:`default_param_defs` with the airframe's hover).
+    links : tuple[str, ...]
+        Names of the offboard-side links (each has its own rates and sequence numbers).
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key for every link.
+    signing_timestamp : int
+        Initial signing timestamp (10 us units since 2015), supplied by the runner.
+    """
+
+    def __init__(
+        self,
+        quad: QuadConfig,
+        config: VehicleConfig | None = None,
+        params: ParamStore | None = None,
+        links: tuple[str, ...] = ("offboard", "gcs"),
+        signing_key: bytes | None = None,
+        signing_timestamp: int = 0,
+    ):
+        self.quad = quad
+        self.cfg = cfg = config or VehicleConfig()
+        af = quad.airframe
+        self.params = params or ParamStore(default_param_defs(af.hover_throttle))
+        self._p = self.params.values()
+        self.counts: dict[str, int] = {}
+        # HIL side
+        self._hil_dec = hil_codec.HilDecoder()
+        self._hil_enc = hil_codec.HilEncoder(cfg.system_id, cfg.component_id)
+        self._hil_greeted = False
+        self._hil_out: list[bytes] = []
+        # offboard side
+        self.links: dict[str, Link] = {}
+        for i, name in enumerate(links):
+            mav = mavlink2.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
+            mav.robust_parsing = True
+            if signing_key is not None:
+                enable_signing(mav, signing_key, signing_timestamp, link_id=i)
+            self.links[name] = Link(name, mav)
+        self._builder = TelemetryBuilder(
+            mavlink2.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
+        )
+        self.signing = signing_key is not None
+        # cores
+        self.commander = Commander()
+        self.land = LandDetector()
+        self.offboard = OffboardMonitor()
+        self.navigator = Navigator()
+        self.position = PositionControl()
+        self.attitude = make_attitude_loop(cfg.attitude_loop, quad)
+        self.allocator = Allocator(af)
+        self._order = motor_order(cfg.motor_order, af.geometry)
+        self.mission = MissionServer(cfg.system_id, cfg.component_id)
+        self._mission_gen = -1
+        self.battery = BatteryModel()
+        self.origin = GeoOrigin(*cfg.home)
+        self.estimator = None
+        if not cfg.ground_truth:
+            from sitl_plant.vehicle.estimator import Estimator, EstimatorConfig
+
+            lat, lon, alt = cfg.home
+            self.estimator = Estimator(
+                EstimatorConfig(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+            )
+        # state
+        self.time_usec: int | None = None
+        self.t_s = 0.0
+        self.state = VehicleState(0.0, ZERO3, ZERO3, QUAT_IDENTITY, ZERO3, ZERO3)
+        self.attitude_valid = False
+        self.position_valid = False
+        self.gps_valid = False
+        self._truth_t: float | None = None
+        self._gps_t: float | None = None
+        self._imu: SensorSample | None = None
+        self.home_enu: Vec3 | None = None
+        self.home_geo: GeoOrigin | None = None
+        self._mode_seen = self.commander.mode
+        self._armed_seen = False
+        self.target: AttitudeTarget | None = None
+        self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._last_reply: bytes | None = None
+        self._held: tuple[int, bytes] | None = None
+        self._answered_ms = -math.inf
+        self._ls_attached = False
+        self._sender_type: dict[tuple[int, int], int] = {}
+        self._cmd_window = (-1, 0)
+        self._mission_seq_sent = -1
+        self._takeoff_alt_amsl: float | None = None
+        self.params_dirty = False
+
+    # ================================================================= HIL side
+    def hil_greeting(self) -> list[bytes]:
+        """What PX4 sends right after connecting: SET_MESSAGE_INTERVAL(115, 5 ms), HEARTBEAT."""
+        self._hil_greeted = True
+        return [
+            self._hil_enc.set_message_interval(
+                hil_codec.MSG_ID_HIL_STATE_QUATERNION, 5000, target_system=0, target_component=0
+            ),
+            self._hil_enc.autopilot_heartbeat(),
+        ]
+
+    def handle_hil(self, data: bytes, stream: bool = False) -> list[bytes]:
+        """Feed bytes from the plant (a UDP datagram, or a TCP chunk if ``stream``).
+
+        Returns the bytes to send back to the plant now (HIL_ACTUATOR_CONTROLS, one per
+        HIL_SENSOR id 0, unless held by ``--lockstep-offboard``).
+        """
+        out = [] if self._hil_greeted else self.hil_greeting()
+        res = self._hil_dec.stream(data) if stream else self._hil_dec.datagram(data)
+        if res.n_bad:
+            _counter(self.counts, "hil_bad_frames", res.n_bad)
+        for msg in res.messages:
+            mid = msg.get_msgId()
+            if mid == M.MAVLINK_MSG_ID_HIL_SENSOR:
+                self._on_hil_sensor(msg)
+            elif mid == M.MAVLINK_MSG_ID_HIL_GPS:
+                self._on_hil_gps(msg)
+            elif mid == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                self._on_hil_state(msg)
+            elif mid in (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_ACK):
+                pass
+            else:
+                _counter(self.counts, "hil_unexpected")
+        out.extend(self._hil_out)
+        self._hil_out.clear()
+        return out
+
+    def _on_hil_sensor(self, msg) -> None:
+        time_usec, sensor_id, sample = hil_codec.decode_hil_sensor(msg)
+        if sensor_id != 0:
+            return  # only the primary sensor drives the clock (PX4)
+        if self.time_usec is not None and time_usec <= self.time_usec:
+            if time_usec == self.time_usec:  # re-sent frame (the plant timed out)
+                if self._held is None and self._last_reply is not None:
+                    self._hil_out.append(self._last_reply)
+                _counter(self.counts, "hil_resent_frames")
+            else:
+                _counter(self.counts, "hil_time_backwards")
+            return
+        if not all(math.isfinite(v) for v in (*sample.accel_frd_m_s2, *sample.gyro_frd_rad_s)):
+            _counter(self.counts, "hil_nonfinite_imu")
+        self._imu = sample
+        if self.estimator is not None:
+            self.estimator.update_sensors(sample)
+        reply = self._control_step(time_usec)
+        self._last_reply = reply
+        if self._should_hold():
+            self._held = (time_usec, reply)
+            _counter(self.counts, "lockstep_holds")
+        else:
+            self._hil_out.append(reply)
+
+    def _on_hil_gps(self, msg) -> None:
+        _, fix = hil_codec.decode_hil_gps(msg)
+        ok = (
+            fix.fix_type >= 3
+            and fix.satellites >= 6
+            and math.isfinite(fix.lat_deg + fix.lon_deg + fix.alt_msl_m)
+        )
+        if ok:
+            self._gps_t = self.t_s
+        if self.estimator is not None:
+            self.estimator.update_gps(fix)
+
+    def _on_hil_state(self, msg) -> None:
+        """HIL_STATE_QUATERNION -> ground-truth state (used with ``ground_truth``)."""
+        if self.estimator is not None:
+            return  # the honest estimator never peeks at the truth
+        q = tuple(float(v) for v in msg.attitude_quaternion)
+        vals = (*q, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        if not all(math.isfinite(v) for v in vals):
+            _counter(self.counts, "hil_nonfinite_state")
+            return
+        try:
+            q_enu = q_frd_ned_to_flu_enu(q)  # type: ignore[arg-type]
+        except ValueError:
+            _counter(self.counts, "hil_nonfinite_state")
+            return
+        o = self.origin
+        ned = geodetic_to_ned(
+            msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, o.lat_deg, o.lon_deg, o.alt_m
+        )
+        vel = ned_to_enu((msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01))
+        f_flu = frd_to_flu((msg.xacc * 1e-3 * G0, msg.yacc * 1e-3 * G0, msg.zacc * 1e-3 * G0))
+        fx, fy, fz = quat_rotate(q_enu, f_flu)
+        g = self.quad.airframe.gravity_m_s2
+        self.state = VehicleState(
+            self.t_s,
+            ned_to_enu(ned),
+            vel,
+            q_enu,
+            frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed)),
+            euler_zyx_from_quat(q_enu),
+            (fx, fy, fz - g),
+        )
+        self._truth_t = self.t_s if self.time_usec is not None else 0.0
+
+    def _estimate(self) -> None:
+        """Refresh ``state`` and the validity flags from the estimator or the truth."""
+        t = self.t_s
+        self.gps_valid = self._gps_t is not None and t - self._gps_t < 1.0
+        if self.estimator is not None:
+            out = self.estimator.output()
+            self.state = out.to_vehicle_state()
+            self.attitude_valid = bool(out.attitude_valid)
+            self.position_valid = bool(out.position_valid and out.velocity_valid)
+        else:
+            fresh = self._truth_t is not None and t - self._truth_t < 0.5
+            self.attitude_valid = fresh
+            self.position_valid = fresh
+
+    def _should_hold(self) -> bool:
+        if not (self.cfg.lockstep_offboard and self._ls_attached) or self.time_usec is None:
+            return False
+        return self.time_usec * 1e-3 - self._answered_ms > self.cfg.lockstep_deadline_ms
+
+    @property
+    def held(self) -> bool:
+        """True while a HIL reply waits for the offboard answer (lockstep-offboard)."""
+        return self._held is not None
+
+    def release_held(self, detach: bool = True) -> list[bytes]:
+        """Give up waiting (the runner's wall-clock timeout); returns the held reply.
+
+        ``detach``: stop holding until the offboard sender answers again.
+        """
+        if detach:
+            self._ls_attached = False
+        if self._held is None:
+            return []
+        _, reply = self._held
+        self._held = None
+        _counter(self.counts, "lockstep_releases_timeout")
+        return [reply]
+
+    # ================================================================= the loop
+    def _readiness(self) -> Readiness:
+        loss_t = self._p["COM_OF_LOSS_T"]
+        return Readiness(
+            attitude_valid=self.attitude_valid,
+            local_position_valid=self.position_valid,
+            global_position_valid=self.position_valid,
+            home_valid=self.home_enu is not None,
+            offboard_stream_ok=self.offboard.stream_ok(self.t_s, loss_t),
+            offboard_fresh=self.offboard.fresh(self.t_s, loss_t),
+            mission_valid=len(self.mission.items) > 0,
+            landed=self.land.landed,
+        )
+
+    def _control_step(self, time_usec: int) -> bytes:
+        """One autopilot iteration at sim time ``time_usec``; returns the actuator reply."""
+        prev_t = self.t_s if self.time_usec is not None else time_usec * 1e-6
+        self.time_usec = time_usec
+        self.t_s = t = time_usec * 1e-6
+        p = self._p
+        self._estimate()
+        st = self.state
+        cmdr = self.commander
+        # home: first valid position while disarmed (PX4 also resets it on arming)
+        if self.home_enu is None and self.position_valid and not cmdr.armed:
+            self._set_home()
+        vx, vy, vz = st.vel_enu_m_s
+        thrust_prev = self.target.thrust_norm if self.target is not None else 0.0
+        self.land.update(
+            t, cmdr.armed, st.pos_enu_m[2], vz, math.hypot(vx, vy), thrust_prev,
+            p["MPC_THR_HOVER"],
+        )  # fmt: skip
+        r = self._readiness()
+        cmdr.update(r, t, p)
+        self._sync_mode()
+        self.target = self._setpoint(t, st, r)
+        # inner loop, allocation, motor outputs (nothing reaches the motors disarmed)
+        controls = (0.0, 0.0, 0.0, 0.0)
+        if cmdr.armed and self.target is not None:
+            torque = self.attitude.update(t, st, self.target)
+            rc = self.allocator.allocate(torque)
+            thr = to_output_order(
+                rotor_throttle(rc.omega_rpm, self.quad.airframe.motor), self._order
+            )
+            if all(math.isfinite(u) and 0.0 <= u <= 1.0 for u in thr):
+                controls = thr
+            else:
+                _counter(self.counts, "motor_output_rejected")
+        self.controls = controls
+        self.battery.update(t - prev_t, sum(controls) / 4.0, cmdr.armed)
+        for out in self.mission.tick(t):
+            self._send_mission(out)
+        self._telemetry(t)
+        return self._hil_enc.hil_actuator_controls(time_usec, controls, cmdr.armed, True)
+
+    def _set_home(self) -> None:
+        self.home_enu = self.state.pos_enu_m
+        self.home_geo = GeoOrigin(*self._geo(self.home_enu))
+
+    def _geo(self, pos_enu: Vec3) -> tuple[float, float, float]:
+        o = self.origin
+        return ned_to_geodetic(enu_to_ned(pos_enu), o.lat_deg, o.lon_deg, o.alt_m)
+
+    def _sync_mode(self) -> None:
+        """React to arming/mode changes made by commands or the commander."""
+        cmdr = self.commander
+        if cmdr.armed and not self._armed_seen and self.position_valid:
+            self._set_home()
+        if cmdr.armed != self._armed_seen or cmdr.mode is not self._mode_seen:
+            if cmdr.armed != self._armed_seen:
+                self.attitude.reset()
+            self.position.reset()
+            home = self.home_enu if self.home_enu is not None else self.state.pos_enu_m
+            self.navigator.enter(
+                cmdr.mode, self.state, home, self._p, self._takeoff_alt_amsl, self.origin
+            )
+            self._takeoff_alt_amsl = None
+            if (
+                cmdr.mode is FlightMode.AUTO_MISSION
+                and self._mission_gen != self.mission.generation
+            ):
+                self._load_mission()
+            self._armed_seen = cmdr.armed
+            self._mode_seen = cmdr.mode
+
+    def _load_mission(self) -> None:
+        items = [NavItem.from_any(i) for i in self.mission.items]
+        self.navigator.set_mission(items, self.mission.current_seq)
+        self._mission_gen = self.mission.generation
+
+    def _setpoint(self, t: float, st: VehicleState, r: Readiness) -> AttitudeTarget | None:
+        cmdr = self.commander
+        if not cmdr.armed:
+            return None
+        if cmdr.mode is FlightMode.OFFBOARD:
+            last = self.offboard.last
+            return last.target if last is not None else self._idle(st)
+        if r.landed and cmdr.mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.AUTO_LOITER):
+            return self._idle(st)
+        home = self.home_enu if self.home_enu is not None else st.pos_enu_m
+        nav = self.navigator.update(t, st, home, self._p, r.landed, self.origin, self.home_geo)
+        for seq in nav.reached:
+            self._broadcast(self.mission.item_reached_message(seq))
+        if cmdr.mode is FlightMode.AUTO_MISSION and nav.current_seq != self.mission.current_seq:
+            self.mission.set_current(nav.current_seq)
+        if self.mission.current_seq != self._mission_seq_sent:
+            self._mission_seq_sent = self.mission.current_seq
+            self._broadcast(self.mission.mission_current_message())
+        if nav.next_mode is not None:
+            cmdr.set_mode_internal(nav.next_mode)
+            self._sync_mode()
+        if nav.setpoint is None:
+            return self._idle(st)
+        return self.position.update(t, st, nav.setpoint, self._p["MPC_THR_HOVER"])
+
+    @staticmethod
+    def _idle(st: VehicleState) -> AttitudeTarget:
+        return AttitudeTarget(quat_from_euler_zyx(0.0, 0.0, st.euler_rad[2]), ZERO3, 0.0)
+
+    # ================================================================= telemetry
+    def _snapshot(self) -> Snapshot:
+        cmdr = self.commander
+        tgt = self.target
+        q_sp = (
+            q_flu_enu_to_frd_ned(tgt.q_flu_to_enu) if tgt and tgt.q_flu_to_enu else (1.0, 0, 0, 0)
+        )
+        rates = flu_to_frd(getattr(self.attitude, "rate_sp", ZERO3))
+        off_active = self.offboard.fresh(self.t_s, self._p["COM_OF_LOSS_T"])
+        landed_state = md.LANDED_ON_GROUND if self.land.landed else md.LANDED_IN_AIR
+        if cmdr.armed and not self.land.landed and cmdr.mode is FlightMode.AUTO_LAND:
+            landed_state = md.LANDED_LANDING
+        if cmdr.armed and cmdr.mode is FlightMode.AUTO_TAKEOFF:
+            landed_state = md.LANDED_TAKEOFF
+        prearm = self.attitude_valid and self.position_valid and not cmdr.terminated
+        return Snapshot(
+            time_usec=self.time_usec or 0,
+            state=self.state,
+            origin_lat_deg=self.origin.lat_deg,
+            origin_lon_deg=self.origin.lon_deg,
+            origin_alt_m=self.origin.alt_m,
+            home_enu_m=self.home_enu,
+            imu=self._imu,
+            armed=cmdr.armed,
+            custom_mode=cmdr.mode.custom_mode,
+            base_mode=md.base_mode(cmdr.mode, cmdr.armed, off_active),
+            system_status=md.system_status(cmdr.armed, cmdr.failsafe),
+            landed_state=landed_state,
+            att_sp_q_frd_ned=q_sp,  # type: ignore[arg-type]
+            att_sp_rates_frd=rates,
+            thrust_norm=tgt.thrust_norm if tgt else 0.0,
+            mean_throttle=sum(self.controls) / 4.0,
+            battery_v=self.battery.voltage_v,
+            battery_a=self.battery.current_a,
+            battery_remaining=self.battery.remaining,
+            battery_mah=self.battery.consumed_mah,
+            prearm_ok=prearm,
+            attitude_valid=self.attitude_valid,
+            position_valid=self.position_valid,
+            gps_valid=self.gps_valid,
+            mission_seq=self.mission.current_seq,
+            mission_total=len(self.mission.items),
+        )
+
+    def _telemetry(self, t: float) -> None:
+        self._flush_events()
+        due_any = {name: ln.scheduler.due(t) for name, ln in self.links.items()}
+        if not any(due_any.values()):
+            return
+        snap = self._snapshot()
+        built: dict[int, mavlink2.MAVLink_message | None] = {}
+        for name, ids in due_any.items():
+            ln = self.links[name]
+            for mid in ids:
+                if mid not in built:
+                    if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+                        built[mid] = self.mission.mission_current_message()
+                    else:
+                        built[mid] = self._builder.build(mid, snap)
+                msg = built[mid]
+                if msg is not None:
+                    ln.pack(msg)
+
+    def _flush_events(self) -> None:
+        ev = self.commander.events
+        if ev:
+            for e in ev:
+                self._broadcast(self._builder.statustext(e.severity, e.text))
+            ev.clear()
+
+    def _broadcast(self, msg: mavlink2.MAVLink_message) -> None:
+        for ln in self.links.values():
+            ln.pack(msg)
+
+    # ================================================================= offboard links
+    def drain(self, name: str) -> list[bytes]:
+        """Take everything queued for link ``name`` ("hil" for released HIL replies)."""
+        if name == "hil":
+            out, self._hil_out = self._hil_out, []
+            return out
+        ln = self.links[name]
+        out, ln.out = ln.out, []
+        return out
+
+    def handle_link(self, name: str, data: bytes) -> list[bytes]:
+        """Feed one datagram received on link ``name``; returns what to send back now."""
+        ln = self.links[name]
+        if len(data) > self.cfg.max_datagram_bytes:
+            _counter(self.counts, "oversized_datagrams")
+            return self.drain(name)
+        try:
+            msgs = ln.mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some malformed input even when robust
+            msgs = []
+            _counter(self.counts, "bad_frames")
+        if ln.mav.buf_len() > 0:  # truncated trailing frame
+            _counter(self.counts, "truncated_frames")
+            ln.mav.buf = bytearray()
+            ln.mav.buf_index = 0
+            ln.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        for msg in msgs:
+            if isinstance(msg, mavlink2.MAVLink_bad_data):
+                reason = getattr(msg, "reason", "")
+                _counter(self.counts, "bad_signature" if "signature" in reason else "bad_frames")
+                continue
+            try:
+                self._on_link_message(ln, msg)
+            except (ValueError, TypeError, OverflowError, struct_error) as exc:
+                _counter(self.counts, "bad_fields")
+                LOG.debug("message %s rejected: %s", msg.get_type(), exc)
+        self._flush_events()
+        return self.drain(name)
+
+    def _addressed_to_us(self, msg, need_exact_system: bool = False) -> bool:
+        ts = getattr(msg, "target_system", None)
+        if ts is None:
+            return True
+        tc = getattr(msg, "target_component", 0)
+        ok_sys = ts == self.cfg.system_id or (ts == 0 and not need_exact_system)
+        if ok_sys and tc in (0, self.cfg.component_id):
+            return True
+        _counter(self.counts, "wrong_target")
+        return False
+
+    def _on_link_message(self, ln: Link, msg) -> None:
+        mid = msg.get_msgId()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            self._sender_type[src] = msg.type
+        elif mid in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
+            if self._addressed_to_us(msg):
+                self._on_command(ln, msg, src)
+        elif mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            self._on_setpoint(msg, src)
+        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if self._addressed_to_us(msg):
+                for pv in self.params.handle_request_list():
+                    ln.pack(self._param_msg(pv))
+        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if self._addressed_to_us(msg):
+                for pv in self.params.handle_request_read(msg.param_id, msg.param_index):
+                    ln.pack(self._param_msg(pv))
+        elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
+            if self._addressed_to_us(msg):
+                before = self.params.values()
+                for pv in self.params.handle_set(msg.param_id, msg.param_value, msg.param_type):
+                    self._broadcast(self._param_msg(pv))
+                if self.params.values() != before:
+                    self._p = self.params.values()
+                    self.params_dirty = True
+        elif mid in MISSION_MSG_IDS:
+            for out in self.mission.handle(msg, self.t_s, src):
+                ln.pack(out)
+            if mid == M.MAVLINK_MSG_ID_MISSION_SET_CURRENT:
+                self.navigator.set_current(self.mission.current_seq)
+            if self.mission.generation != self._mission_gen and not self.mission.busy:
+                if self.commander.mode is not FlightMode.AUTO_MISSION:
+                    self._load_mission()
+        elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
+            if msg.tc1 == 0:
+                now_ns = (self.time_usec or 0) * 1000
+                ln.pack(self._builder.mav.timesync_encode(now_ns, msg.ts1))
+        elif mid == -1 or msg.get_type().startswith("UNKNOWN"):
+            _counter(self.counts, "unknown_messages")
+        else:
+            _counter(self.counts, "unhandled_messages")
+
+    def _send_mission(self, msg) -> None:
+        self._broadcast(msg)
+
+    def _param_msg(self, pv: ParamValue):
+        return self._builder.mav.param_value_encode(
+            pv.param_id.encode("ascii"), pv.wire_value, pv.param_type, pv.param_count,
+            pv.param_index,
+        )  # fmt: skip
+
+    # ----------------------------------------------------------------- setpoints
+    def _on_setpoint(self, msg, src: tuple[int, int]) -> None:
+        off = self.offboard
+        if not self._addressed_to_us(msg, need_exact_system=True):
+            off.count("wrong_target")
+            return
+        want = self.cfg.offboard_system_id
+        if want and src[0] != want:
+            off.count("wrong_system")
+            return
+        generic = self._sender_type.get(src) == MAV_TYPE_GENERIC
+        sp, reason = parse_set_attitude_target(
+            self.t_s,
+            msg.time_boot_ms,
+            msg.type_mask,
+            msg.q,
+            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+            msg.thrust,
+            off.thrust_norm,
+            generic,
+        )
+        if generic:
+            off.count("thrust_from_generic_sender")
+        if sp is None:
+            off.count(reason)
+            return
+        off.accept(sp)
+        self._lockstep_answer(sp.time_boot_ms)
+
+    def _lockstep_answer(self, time_boot_ms: int) -> None:
+        if not self.cfg.lockstep_offboard or self.time_usec is None:
+            return
+        now_ms = self.time_usec * 1e-3
+        if not now_ms - 5000.0 <= time_boot_ms <= now_ms + 1.0:
+            return  # not an echo of our telemetry (e.g. MAVSDK's own clock)
+        self._answered_ms = max(self._answered_ms, float(time_boot_ms))
+        self._ls_attached = True
+        if self._held is not None:
+            t_held, reply = self._held
+            if t_held * 1e-3 - self._answered_ms <= self.cfg.lockstep_deadline_ms:
+                self._held = None
+                self._hil_out.append(reply)
+
+    # ----------------------------------------------------------------- commands
+    def _on_command(self, ln: Link, msg, src: tuple[int, int]) -> None:
+        w0, n = self._cmd_window
+        window = int(self.t_s)
+        n = n + 1 if window == w0 else 1
+        self._cmd_window = (window, n)
+        _counter(self.counts, "commands")
+        if n > self.cfg.max_commands_per_s:
+            _counter(self.counts, "command_flood_dropped")
+            return
+        is_int = msg.get_msgId() == M.MAVLINK_MSG_ID_COMMAND_INT
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if is_int:
+            p += [msg.x, msg.y, msg.z]
+        else:
+            p += [msg.param5, msg.param6, msg.param7]
+        result = self._command(ln, int(msg.command), p)
+        ack = self._builder.mav.command_ack_encode(msg.command, result, 0, 0, src[0], src[1])
+        ln.pack(ack)
+
+    def _command(self, ln: Link, cmd: int, p: list[float]) -> int:
+        """Execute one command; returns the MAV_RESULT (PX4's answers, see docs)."""
+        r = self._readiness()
+        cmdr = self.commander
+        t = self.t_s
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = p[1] == md.FORCE_MAGIC
+            if p[0] == 1.0:
+                return cmdr.arm(r, t, force)
+            if p[0] == 0.0:
+                return cmdr.disarm(r, t, force)
+            return md.DENIED
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            if not all(math.isfinite(v) for v in p[:3]):
+                return md.DENIED
+            base = int(p[0])
+            if base & md.FLAG_CUSTOM:
+                mode = md.mode_from_px4(int(p[1]), int(p[2]))
+            elif base & md.FLAG_AUTO:
+                mode = FlightMode.AUTO_MISSION
+            else:
+                mode = None
+            if mode is None:
+                _counter(self.counts, "unknown_mode")
+                return md.TEMPORARILY_REJECTED
+            return cmdr.request_mode(mode, r, t)
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:
+            if not (r.global_position_valid and r.home_valid):
+                return md.TEMPORARILY_REJECTED
+            res = cmdr.request_mode(FlightMode.AUTO_TAKEOFF, r, t)
+            if res == md.ACCEPTED and math.isfinite(p[6]):
+                self._takeoff_alt_amsl = float(p[6])
+                self._mode_seen = None  # type: ignore[assignment]  # re-enter with the altitude
+            return res
+        if cmd == M.MAV_CMD_NAV_LAND:
+            return cmdr.request_mode(FlightMode.AUTO_LAND, r, t)
+        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return cmdr.request_mode(FlightMode.AUTO_RTL, r, t)
+        if cmd == M.MAV_CMD_MISSION_START:
+            if math.isfinite(p[0]) and p[0] >= 0 and self.mission.set_current(int(p[0])):
+                self.navigator.set_current(int(p[0]))
+            self._load_mission()
+            return cmdr.request_mode(FlightMode.AUTO_MISSION, r, t)
+        if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            if math.isfinite(p[0]) and self.mission.set_current(int(p[0])):
+                self.navigator.set_current(int(p[0]))
+                return md.ACCEPTED
+            return md.DENIED
+        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            ln.pack(self._builder.autopilot_version())
+            return md.ACCEPTED
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(ln, p[0])
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                return md.FAILED
+            ok = ln.scheduler.set_interval(int(p[0]), p[1])
+            return md.ACCEPTED if ok else md.FAILED
+        if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            if not math.isfinite(p[0]):
+                return md.FAILED
+            mid = int(p[0])
+            ln.pack(self._builder.mav.message_interval_encode(mid, ln.scheduler.interval_us(mid)))
+            return md.ACCEPTED
+        if cmd == M.MAV_CMD_DO_SET_HOME:
+            if p[0] == 1.0 and self.position_valid:
+                self._set_home()
+                return md.ACCEPTED
+            return md.DENIED
+        return md.UNSUPPORTED
+
+    def _request_message(self, ln: Link, msg_id: float) -> int:
+        if not math.isfinite(msg_id) or int(msg_id) not in KNOWN_STREAMS:
+            return md.DENIED
+        mid = int(msg_id)
+        if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            ln.pack(self.mission.mission_current_message())
+            return md.ACCEPTED
+        msg = self._builder.build(mid, self._snapshot())
+        if msg is None:
+            return md.DENIED
+        ln.pack(msg)
+        return md.ACCEPTED
+
+    # ================================================================= counters
+    def counters(self) -> dict[str, int]:
+        """All bad-input and event counters, flat."""
+        out = dict(self.counts)
+        for k, v in self.offboard.counts.items():
+            out[f"setpoint_{k}"] = v
+        for k, v in self.commander.counts.items():
+            out[f"refused_{k}"] = v
+        out["param_rejected_sets"] = self.params.rejected_sets
+        if self.signing:
+            for name, ln in self.links.items():
+                for k, v in signing_counts(ln.mav).items():
+                    out[f"{name}_{k}"] = v
+        return out
+
+
+# ===================================================================== I/O runner
+def _host_port(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host:
+        host = "127.0.0.1"
+    try:
+        p = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from None
+    if not 0 <= p <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
+    return host, p
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the virtual Pixhawk's options on ``parser`` (``sitl-plant run``)."""
+    g = parser.add_argument_group("virtual Pixhawk")
+    g.add_argument("--airframe", type=Path, default=None, help="airframe YAML (default thesis)")
+    g.add_argument(
+        "--hil-udp", type=_host_port, default=("127.0.0.1", 14560), metavar="HOST:PORT",
+        help="HIL UDP port the vehicle binds (PX4 -u 14560); default 127.0.0.1:14560",
+    )  # fmt: skip
+    g.add_argument(
+        "--hil-tcp", type=_host_port, default=None, metavar="HOST:PORT",
+        help="connect to a TCP simulator instead (as PX4 connects to 4560)",
+    )  # fmt: skip
+    g.add_argument(
+        "--offboard-bind", type=_host_port, default=("127.0.0.1", 14580), metavar="HOST:PORT",
+        help="local address of the offboard link (default 127.0.0.1:14580)",
+    )  # fmt: skip
+    g.add_argument(
+        "--offboard-remote", type=_host_port, default=("127.0.0.1", 14540), metavar="HOST:PORT",
+        help="where offboard telemetry goes (default 127.0.0.1:14540)",
+    )  # fmt: skip
+    g.add_argument(
+        "--gcs-bind", type=_host_port, default=("127.0.0.1", 18570), metavar="HOST:PORT",
+        help="local address of the GCS link (default 127.0.0.1:18570)",
+    )  # fmt: skip
+    g.add_argument(
+        "--gcs-remote", type=_host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
+        help="GCS telemetry target (default 127.0.0.1:14550)",
+    )  # fmt: skip
+    g.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
+    g.add_argument("--system-id", type=int, default=1, help="our MAVLink system id")
+    g.add_argument(
+        "--offboard-sysid", type=int, default=245,
+        help="fly SET_ATTITUDE_TARGET only from this system id (0 = any; default 245)",
+    )  # fmt: skip
+    g.add_argument(
+        "--motor-order", default="thesis_plus", help="motor output order preset (thesis_plus)"
+    )
+    g.add_argument("--attitude-loop", choices=("px4", "smc"), default="px4")
+    g.add_argument(
+        "--ground-truth", action="store_true",
+        help="use HIL_STATE_QUATERNION instead of the estimator",
+    )  # fmt: skip
+    g.add_argument(
+        "--lockstep-offboard", action="store_true",
+        help="hold sim time until the offboard setpoint answering the telemetry arrives",
+    )  # fmt: skip
+    g.add_argument(
+        "--lockstep-deadline-ms", type=float, default=10.0,
+        help="sim time the offboard answer may lag [ms] (default 10)",
+    )  # fmt: skip
+    g.add_argument(
+        "--lockstep-wall-timeout", type=float, default=0.5,
+        help="wall seconds to wait for an offboard answer before running on (default 0.5)",
+    )  # fmt: skip
+    g.add_argument("--params-file", type=Path, default=None, help="persist parameters here")
+    g.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key file")
+
+
+def _udp(bind: tuple[str, int]) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(bind)
+    s.setblocking(False)
+    return s
+
+
+def build_vehicle(args: argparse.Namespace) -> VirtualPixhawk:
+    """The :class:`VirtualPixhawk` described by parsed ``args`` (no sockets)."""
+    from sitl_plant.vehicle.signing import load_key, signing_timestamp
+
+    quad = (
+        load_quad_config(args.airframe) if getattr(args, "airframe", None) else load_quad_config()
+    )
+    params = ParamStore(default_param_defs(quad.airframe.hover_throttle))
+    pf = getattr(args, "params_file", None)
+    if pf is not None and Path(pf).exists():
+        params.load_json(Path(pf).read_text(), str(pf))
+    cfg = VehicleConfig(
+        system_id=args.system_id,
+        offboard_system_id=args.offboard_sysid,
+        motor_order=args.motor_order,
+        attitude_loop=args.attitude_loop,
+        ground_truth=args.ground_truth,
+        lockstep_offboard=args.lockstep_offboard,
+        lockstep_deadline_ms=args.lockstep_deadline_ms,
+    )
+    key = load_key(args.signing_key) if getattr(args, "signing_key", None) else None
+    links = ("offboard",) if getattr(args, "no_gcs", False) else ("offboard", "gcs")
+    return VirtualPixhawk(quad, cfg, params, links, key, signing_timestamp(time.time()))
+
+
+def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
+    """Bind the HIL and offboard ports and serve until ``stop`` is set; returns 0.
+
+    HIL: UDP server on ``--hil-udp`` (reply to whoever sent first), or TCP client of
+    ``--hil-tcp``. Offboard/GCS: UDP from ``--*-bind`` to ``--*-remote``; replies go to
+    the peer that sent the request, telemetry to the remote (and the last peer).
+    """
+    try:
+        vp = build_vehicle(args)
+    except (ValueError, OSError) as exc:
+        LOG.error("virtual Pixhawk: %s", exc)
+        return 2
+    links: dict[str, tuple[socket.socket, tuple[str, int]]] = {}
+    socks: list[socket.socket] = []
+    try:
+        links["offboard"] = (_udp(args.offboard_bind), args.offboard_remote)
+        if "gcs" in vp.links:
+            links["gcs"] = (_udp(args.gcs_bind), args.gcs_remote)
+        hil_tcp = getattr(args, "hil_tcp", None)
+        hil: socket.socket | None = None
+        if hil_tcp is None:
+            hil = _udp(args.hil_udp)
+        socks = [s for s, _ in links.values()] + ([hil] if hil else [])
+    except OSError as exc:
+        LOG.error("virtual Pixhawk: cannot bind: %s", exc)
+        for s in socks:
+            s.close()
+        return 2
+    peers: dict[str, tuple[str, int] | None] = {name: None for name in links}
+    hil_peer: tuple[str, int] | None = None
+    held_since: float | None = None
+    wall_timeout = float(getattr(args, "lockstep_wall_timeout", 0.5))
+    LOG.info("virtual Pixhawk up: HIL %s, links %s", hil_tcp or args.hil_udp, list(links))
+
+    def send_hil(chunks: list[bytes]) -> None:
+        nonlocal hil
+        for c in chunks:
+            try:
+                if hil_tcp is not None and hil is not None:
+                    hil.sendall(c)
+                elif hil is not None and hil_peer is not None:
+                    hil.sendto(c, hil_peer)
+            except OSError:
+                _counter(vp.counts, "hil_send_errors")
+
+    def flush_links() -> None:
+        for name, (s, remote) in links.items():
+            for c in vp.drain(name):
+                for dst in {remote, peers[name]} - {None}:
+                    try:
+                        s.sendto(c, dst)  # type: ignore[arg-type]
+                    except OSError:
+                        _counter(vp.counts, "link_send_errors")
+
+    try:
+        while not stop.is_set():
+            if hil is None and hil_tcp is not None:  # (re)connect as a TCP client
+                try:
+                    hil = socket.create_connection(hil_tcp, timeout=1.0)
+                    hil.setblocking(False)
+                    hil.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    send_hil(vp.hil_greeting())
+                except OSError:
+                    hil = None
+                    stop.wait(0.5)
+                    continue
+            rl = [s for s, _ in links.values()] + ([hil] if hil is not None else [])
+            try:
+                ready, _, _ = select.select(rl, [], [], 0.05)
+            except (OSError, ValueError):
+                ready = []
+            for s in ready:
+                if s is hil:
+                    try:
+                        if hil_tcp is not None:
+                            data = s.recv(65536)
+                            if not data:
+                                hil.close()
+                                hil = None
+                                continue
+                            send_hil(vp.handle_hil(data, stream=True))
+                        else:
+                            while True:
+                                try:
+                                    data, addr = s.recvfrom(65536)
+                                except BlockingIOError:
+                                    break
+                                if hil_peer is None:
+                                    hil_peer = addr
+                                elif addr != hil_peer:
+                                    _counter(vp.counts, "hil_foreign_datagrams")
+                                    continue
+                                send_hil(vp.handle_hil(data))
+                    except OSError:
+                        _counter(vp.counts, "hil_recv_errors")
+                    continue
+                for name, (ls, _) in links.items():
+                    if s is not ls:
+                        continue
+                    while True:
+                        try:
+                            data, addr = ls.recvfrom(65536)
+                        except (BlockingIOError, OSError):
+                            break
+                        peers[name] = addr
+                        for c in vp.handle_link(name, data):
+                            try:
+                                ls.sendto(c, addr)
+                            except OSError:
+                                _counter(vp.counts, "link_send_errors")
+                        send_hil(vp.drain("hil"))
+            flush_links()
+            # lockstep-offboard: never wait for the offboard side forever (wall clock)
+            if vp.held:
+                now = time.monotonic()
+                if held_since is None:
+                    held_since = now
+                elif now - held_since > wall_timeout:
+                    send_hil(vp.release_held(detach=True))
+                    held_since = None
+            else:
+                held_since = None
+            if vp.params_dirty and getattr(args, "params_file", None) is not None:
+                try:
+                    Path(args.params_file).write_text(vp.params.to_json())
+                except OSError as exc:
+                    LOG.warning("cannot save parameters: %s", exc)
+                vp.params_dirty = False
+    finally:
+        for s in [s for s, _ in links.values()] + ([hil] if hil is not None else []):
+            s.close()
+        LOG.info("virtual Pixhawk stopped: %s", vp.counters())
+    return 0

@@ -1,0 +1,7 @@
+version: 1
+name: bad
+frame: local_enu
+geofence: {max_altitude_m: 10, radius_m: 20}
+items:
+  - takeoff: {altitude_m: 2.0}
+  - step: {by: [0, 0, 9], hold_s: 5}

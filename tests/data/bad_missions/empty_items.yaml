@@ -1,0 +1,4 @@
+version: 1
+name: bad
+frame: local_enu
+items: []

@@ -1,0 +1,5 @@
+version: 1
+name: bad
+frame: local_enu
+items:
+  takeoff: {altitude_m: 2.0}

@@ -1,0 +1,5 @@
+version: 1
+name: bad
+frame: local_enu
+items:
+  - takeoff: {yaw_deg: 0}

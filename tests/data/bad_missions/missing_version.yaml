@@ -1,0 +1,4 @@
+name: bad
+frame: local_enu
+items:
+  - takeoff: {altitude_m: 2.0}

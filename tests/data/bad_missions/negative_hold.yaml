@@ -1,0 +1,6 @@
+version: 1
+name: bad
+frame: local_enu
+items:
+  - takeoff: {altitude_m: 2.0}
+  - step: {by: [1, 1, 1], hold_s: -5}

@@ -1,0 +1,5 @@
+version: 1
+name: café
+frame: local_enu
+items:
+  - land

@@ -1,0 +1,2 @@
+- takeoff: {altitude_m: 2.0}
+- land

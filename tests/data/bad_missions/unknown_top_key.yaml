@@ -1,0 +1,6 @@
+version: 1
+name: bad
+frame: local_enu
+defualts: {cruise_speed_m_s: 1.0}
+items:
+  - takeoff: {altitude_m: 2.0}

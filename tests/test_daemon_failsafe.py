@@ -1,0 +1,292 @@
+"""Each daemon failsafe, against the scripted vehicle over real loopback UDP.
+
+stale telemetry (hold level at hover), link loss through a UDP proxy (LOITER/LAND and
+stop commanding), invalid setpoints never sent, geofence exit (LAND), SIGINT/SIGTERM
+(LOITER, or LAND below 0.5 m), a second controller (refuse / stop).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from autopilot import frames
+from autopilot.link.offboard import ExitCode
+from autopilot.types import AttitudeCommand
+from conftest import REPO, free_udp_port
+from test_daemon import PdPosition, fly
+from test_daemon_fakevehicle import FakeVehicle
+
+pytestmark = pytest.mark.e2e
+
+HOVER_MISSION = """
+version: 1
+name: hover_long
+frame: local_enu
+defaults: {climb_speed_m_s: 1.0, land_speed_m_s: 0.5}
+geofence: {max_altitude_m: 10.0, radius_m: 20.0}
+items:
+  - takeoff: {altitude_m: 1.5}
+  - hover: {duration_s: 6.0}
+  - land
+"""
+
+
+def wait_until(cond, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def in_mission(d) -> bool:
+    return d.mission_t0 is not None
+
+
+@pytest.mark.timeout(60)
+def test_stale_telemetry_holds_level_at_hover_then_resumes():
+    """GIVEN telemetry silent for 0.6 s in flight THEN level hover setpoints, then the mission resumes."""
+    marks = {}
+
+    def during(d, v):
+        assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.2, 15.0)
+        v.cut_telemetry = True
+        marks["cut"] = time.monotonic()
+        time.sleep(0.6)
+        v.cut_telemetry = False
+        marks["restore"] = time.monotonic()
+
+    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
+    assert res.code == ExitCode.OK, res.message
+    events = " ".join(res.summary["events"])
+    assert "holding level at hover thrust" in events and "resuming the mission" in events
+    hover = v.hover
+    late = [m for t, m in vlog.setpoints if marks["cut"] + 0.35 < t < marks["restore"] - 0.02]
+    assert late, "the stream must go on while telemetry is stale"
+    for m in late:
+        axis = frames.quat_rotate(frames.quat_normalize(tuple(m.q)), (0.0, 0.0, -1.0))
+        assert axis[2] == pytest.approx(-1.0, abs=1e-6)  # level
+        assert m.thrust == pytest.approx(hover, abs=1e-6)
+
+
+class UdpProxy:
+    """vehicle <-> proxy <-> daemon; ``cut_downlink`` drops vehicle -> daemon traffic."""
+
+    def __init__(self, daemon_port: int):
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.port = self.front.getsockname()[1]
+        self.daemon = ("127.0.0.1", daemon_port)
+        self.vehicle_addr = None
+        self.cut_downlink = False
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        import select
+
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for s in r:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.front:
+                    self.vehicle_addr = addr
+                    if not self.cut_downlink:
+                        self.back.sendto(data, self.daemon)
+                elif self.vehicle_addr is not None:
+                    self.front.sendto(data, self.vehicle_addr)
+
+    def close(self):
+        self._stop.set()
+        self._t.join(2.0)
+        self.front.close()
+        self.back.close()
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("mode", ["AUTO.LOITER", "AUTO.LAND"])
+def test_link_loss_mid_flight_via_udp_proxy(mode):
+    """GIVEN telemetry cut by a proxy mid-flight THEN within ~1 s the daemon asks for LOITER/LAND,
+    stops commanding, and the vehicle ends in that mode (still armed only if loitering)."""
+    from dataclasses import replace
+
+    from autopilot.config import load_quad_config
+    from autopilot.daemon import Daemon, DaemonConfig
+    from autopilot.link.offboard import HandoverConfig
+    from autopilot.link.transport import Transport
+    from autopilot.mission import load_mission_text
+    from conftest import CONFIG
+
+    quad = load_quad_config(CONFIG / "quad_thesis.yaml")
+    mission = load_mission_text(HOVER_MISSION, "t.yaml")
+    port = free_udp_port()
+    proxy = UdpProxy(port)
+    cfg = DaemonConfig(url=f"udpin:127.0.0.1:{port}", link_loss_mode=mode, status_interval_s=5.0)
+    cfg = replace(cfg, handover=replace(HandoverConfig(), heartbeat_timeout_s=3.0))
+    link = Transport(cfg.url, 245, 191)
+    v = FakeVehicle(proxy.port)
+    d = Daemon(cfg, quad, mission, PdPosition(quad), link, "pd")
+    marks = {}
+
+    def during():
+        assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.2, 15.0)
+        marks["cut"] = time.monotonic()
+        proxy.cut_downlink = True
+
+    v.start()
+    th = threading.Thread(target=during, daemon=True)
+    th.start()
+    try:
+        res = d.run()
+    finally:
+        link.close()
+        vlog = v.stop()
+        proxy.close()
+    assert res.code == ExitCode.LINK_LOST, res.message
+    cut = marks["cut"]
+    # the daemon stopped commanding: no setpoint later than stale_abort_s (+ margin) after the cut
+    last_sp = max(t for t, _ in vlog.setpoints)
+    assert last_sp - cut < cfg.stale_abort_s + 0.3
+    # the hand-back request reached the vehicle within the bound
+    req = [(t, m) for t, m in vlog.mode_requests if m in ("AUTO.LOITER", "AUTO.LAND")]
+    assert req and req[0][1] == mode
+    assert v.mode in ("AUTO.LOITER", "AUTO.LAND")
+    # PX4's own offboard-loss failsafe (POSCTL) never had to act
+    assert "POSCTL" not in [m for _, m in vlog.modes]
+
+
+class BadPosition(PdPosition):
+    """Returns NaN and over-tilted commands now and then."""
+
+    def update(self, t_s, state, ref):
+        cmd = super().update(t_s, state, ref)
+        k = self.n % 50
+        if k == 10:
+            return AttitudeCommand(math.nan, cmd.euler_rad)
+        if k == 20:
+            return AttitudeCommand(cmd.thrust_n, (0.6, -0.7, cmd.euler_rad[2]))
+        if k == 30:
+            return AttitudeCommand(1e4, cmd.euler_rad)
+        return cmd
+
+
+@pytest.mark.timeout(60)
+def test_invalid_setpoints_are_never_sent():
+    res, vlog, v = fly(position=BadPosition(_quad()))
+    assert res.code == ExitCode.OK, res.message
+    assert vlog.bad_setpoints == 0
+    assert vlog.max_sp_tilt_rad <= math.radians(12.0) * math.sqrt(2) + 1e-6
+    assert all(0.0 <= m.thrust <= 1.0 and all(math.isfinite(x) for x in m.q) for _, m in vlog.setpoints)
+    assert res.summary["link"]["interventions"] >= 3
+    events = " ".join(res.summary["events"])
+    assert "invalid_command_replaced_by_level_hover" in events and "tilt_clamped" in events
+
+
+def _quad():
+    from autopilot.config import load_quad_config
+    from conftest import CONFIG
+
+    return load_quad_config(CONFIG / "quad_thesis.yaml")
+
+
+FENCE_MISSION = """
+version: 1
+name: fenced
+frame: local_enu
+defaults: {climb_speed_m_s: 1.0, land_speed_m_s: 0.5}
+geofence: {max_altitude_m: 5.0, radius_m: 1.0}
+items:
+  - takeoff: {altitude_m: 1.5}
+  - hover: {duration_s: 20.0}
+  - land
+"""
+
+
+@pytest.mark.timeout(60)
+def test_geofence_exit_lands():
+    """GIVEN a wind the vehicle cannot hold against THEN leaving the fence hands over to AUTO.LAND."""
+    res, vlog, v = fly(mission_text=FENCE_MISSION, vehicle={"wind_acc_ned": (0.0, 4.0, 0.0)})
+    assert res.code == ExitCode.GEOFENCE, res.message
+    assert "geofence exit" in res.message
+    assert [m for _, m in vlog.mode_requests][-1] == "AUTO.LAND"
+    assert not v.armed and v.altitude_m < 0.05  # landed and disarmed before exit
+
+
+@pytest.mark.timeout(60)
+def test_sigint_in_the_air_loiters():
+    def during(d, v):
+        assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.2, 15.0)
+        d.request_stop(signal.SIGINT)
+
+    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
+    assert res.code == ExitCode.SIGINT
+    assert v.mode == "AUTO.LOITER" and v.armed  # handed to PX4's hold, not just abandoned
+
+
+@pytest.mark.timeout(60)
+def test_sigterm_below_half_a_metre_lands():
+    def during(d, v):
+        assert wait_until(lambda: in_mission(d), 15.0)
+        d.request_stop(signal.SIGTERM)
+
+    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
+    assert res.code == ExitCode.SIGTERM
+    assert [m for _, m in vlog.mode_requests][-1] == "AUTO.LAND"
+
+
+@pytest.mark.timeout(60)
+def test_real_sigterm_to_the_cli_hands_back_before_exit(tmp_path):
+    """GIVEN `autopilot fly` in flight WHEN it gets SIGTERM THEN it requests LOITER/LAND and exits 143."""
+    mission = tmp_path / "m.yaml"
+    mission.write_text(HOVER_MISSION)
+    port = free_udp_port()
+    v = FakeVehicle(port).start()
+    env = dict(os.environ)
+    cmd = [sys.executable, "-m", "autopilot.cli", "fly", str(mission), "--connect", f"udpin:127.0.0.1:{port}", "--controller", "pid"]
+    p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_until(lambda: v.armed and v.altitude_m > 0.7, 25.0)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        v.stop()
+    assert p.returncode == 143, err
+    assert v.mode in ("AUTO.LOITER", "AUTO.LAND")
+    assert "SIGTERM" in err
+
+
+@pytest.mark.timeout(30)
+def test_second_controller_before_start_is_refused():
+    res, vlog, v = fly(vehicle={"foreign_setpoints": True})
+    assert res.code == ExitCode.CONFLICT
+    assert "system 77" in res.message
+    assert not any(a for _, a in vlog.armed_changes)
+
+
+@pytest.mark.timeout(60)
+def test_second_controller_in_flight_stops_commanding():
+    def during(d, v):
+        assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.0, 15.0)
+        v.foreign_setpoints = True
+
+    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
+    assert res.code == ExitCode.CONFLICT
+    assert v.mode in ("AUTO.LOITER", "AUTO.LAND")

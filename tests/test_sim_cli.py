@@ -1,0 +1,101 @@
+"""`sitl-plant sim` / `sitl-plant compare` (in process, through the real CLI dispatcher)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sitl_plant.cli import main
+
+SHORT = ["--set", "scenario.duration_s=3.0"]
+
+
+def test_sim_json_is_one_object_with_the_schema(capsys):
+    assert main(["sim", "step", "--controller", "smc", "--json", *SHORT]) == 0
+    out = capsys.readouterr().out
+    obj = json.loads(out)  # exactly one JSON document on stdout
+    assert out.strip().count("\n") == 0
+    for key in (
+        "scenario",
+        "controller",
+        "sim_time_s",
+        "wall_time_s",
+        "metrics",
+        "max_tilt_deg",
+        "chattering",
+    ):
+        assert key in obj
+    assert obj["scenario"] == "step" and obj["controller"] == "smc"
+    assert obj["sim_time_s"] == pytest.approx(3.0) and obj["wall_time_s"] > 0.0
+    assert set(obj["metrics"]) == {"x", "y", "z"}
+    for axis in obj["metrics"].values():
+        assert set(axis) == {"reach_s", "overshoot_pct", "sse_m", "rms_m"}
+    # 2 s after the step plain SMC has not reached x: reach_s is null
+    assert obj["metrics"]["x"]["reach_s"] is None
+    assert set(obj["chattering"]) == {"U2", "U3", "U4"}
+
+
+def test_sim_table_shows_table_4_3_for_step(capsys):
+    assert main(["sim", "step", *SHORT]) == 0
+    out = capsys.readouterr().out
+    assert "Table 4.3 (SMC-NN)" in out and "4.750" in out and "reach x [s]" in out
+
+
+def test_sim_set_override_reaches_the_controller(capsys):
+    assert main(["sim", "step", "--controller", "smc", "--json", *SHORT]) == 0
+    base = json.loads(capsys.readouterr().out)
+    assert (
+        main(["sim", "step", "--controller", "smc", "--json", *SHORT, "--set", "smc.x.alpha=1.5"])
+        == 0
+    )
+    faster = json.loads(capsys.readouterr().out)
+    assert faster["metrics"]["x"]["rms_m"] < base["metrics"]["x"]["rms_m"]
+    # y is only weakly coupled to x (through U1 and the attitude): nearly unchanged
+    assert faster["metrics"]["y"]["rms_m"] == pytest.approx(base["metrics"]["y"]["rms_m"], rel=0.05)
+
+
+def test_sim_bad_set_names_key(capsys):
+    assert main(["sim", "step", "--set", "smc.x.alpah=0.3"]) == 2
+    err = capsys.readouterr().err
+    assert "smc.x.alpah" in err and "quad_thesis.yaml" in err
+
+
+def test_sim_unknown_scenario_and_path(capsys, tmp_path):
+    assert main(["sim", "nope"]) == 2
+    assert "nope" in capsys.readouterr().err
+    p = tmp_path / "mine.yaml"
+    p.write_text("name: mine\nmission: step\nduration_s: 2.0\ncontroller: pid\n")
+    assert main(["sim", str(p), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["scenario"] == "mine"
+
+
+def test_sim_unknown_controller_rejected():
+    with pytest.raises(SystemExit) as ei:
+        main(["sim", "step", "--controller", "lqr"])
+    assert ei.value.code == 2
+
+
+def test_compare_prints_one_table(capsys):
+    assert main(["compare", "step", *SHORT]) == 0
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if line.startswith("metric"))
+    for name in ("smc", "smc-nn", "pid", "thesis SMC-NN", "thesis SMC"):
+        assert name in header
+
+
+def test_sim_plot_writes_figures(tmp_path, capsys):
+    assert main(["sim", "step", "--plot", str(tmp_path), *SHORT]) == 0
+    names = {p.name for p in tmp_path.glob("*.png")}
+    for n in (
+        "fig4_02_x_tanh_sigmoid.png",
+        "fig4_04_x.png",
+        "fig4_06_z.png",
+        "fig4_07_euler.png",
+        "fig4_10_controls.png",
+        "fig4_11_alpha.png",
+        "fig4_15_path_3d.png",
+        "fig4_16_path_lateral.png",
+    ):
+        assert n in names
+    assert "wrote" in capsys.readouterr().err

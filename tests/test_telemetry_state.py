@@ -1,0 +1,104 @@
+"""Telemetry gates (stale, non-finite, jumping) and the frame trigger."""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.link.codec import AttitudeFrd, Odometry, PositionNed
+from autopilot.link.telemetry import FrameTrigger, TelemetryGates, TelemetryState
+
+Q0 = (1.0, 0.0, 0.0, 0.0)
+
+
+def pos(t, x=0.0, vx=0.0):
+    return PositionNed(t, (x, 0.0, -1.0), (vx, 0.0, 0.0))
+
+
+def att(t, yaw=0.0):
+    return AttitudeFrd(t, (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), (0.0, 0.0, 0.0))
+
+
+def test_not_ready_until_both_and_age_uses_arrival_times():
+    tel = TelemetryState()
+    assert tel.vehicle_state() is None and tel.age_s(0.0) == math.inf
+    tel.on_position(pos(1.0), now_s=10.0)
+    assert not tel.ready
+    tel.on_attitude(att(1.0), now_s=10.2)
+    assert tel.ready
+    assert tel.age_s(10.5) == 0.5  # the older of the two arrivals counts
+    s = tel.vehicle_state()
+    assert s.t_s == 1.0 and s.pos_enu_m == (0.0, 0.0, 1.0)
+
+
+def test_position_jump_rejected_then_reanchored():
+    tel = TelemetryState(TelemetryGates(max_speed_m_s=10.0, jump_margin_m=0.5, reanchor_after=3))
+    assert tel.on_position(pos(0.0), 0.0)
+    assert tel.on_position(pos(0.1, 0.9), 0.1)  # 9 m/s: fine
+    assert not tel.on_position(pos(0.2, 5.0), 0.2)  # 41 m/s: rejected
+    assert tel.pos.pos_ned_m[0] == 0.9
+    assert not tel.on_position(pos(0.3, 5.0), 0.3)
+    assert tel.on_position(pos(0.4, 5.0), 0.4)  # third in a row: re-anchor
+    ev = tel.take_events()
+    assert sum("rejected" in e for e in ev) == 2 and any("re-anchored" in e for e in ev)
+    assert tel.rejected == 3
+
+
+def test_velocity_jump_rejected():
+    tel = TelemetryState(TelemetryGates(max_acc_m_s2=40.0, vel_margin_m_s=1.0))
+    tel.on_position(pos(0.0), 0.0)
+    assert not tel.on_position(pos(0.01, 0.0, vx=8.0), 0.01)
+
+
+def test_attitude_jump_and_time_reversal_rejected():
+    tel = TelemetryState(TelemetryGates(max_rate_rad_s=10.0, att_margin_rad=0.2))
+    assert tel.on_attitude(att(0.0), 0.0)
+    assert not tel.on_attitude(att(0.01, yaw=2.0), 0.01)
+    assert tel.on_attitude(att(0.02, yaw=0.1), 0.02)
+    # repeated / reordered samples are dropped quietly
+    assert not tel.on_attitude(att(0.02, yaw=0.1), 0.03)
+    assert not tel.on_attitude(att(0.015), 0.03)
+    assert tel.att.t_boot_s == 0.02
+
+
+def test_odometry_estimator_reset_allows_a_jump():
+    tel = TelemetryState()
+    o = lambda t, x, rc: Odometry(t, (x, 0.0, -1.0), (0.0, 0.0, 0.0), Q0, (0.0, 0.0, 0.0), rc)  # noqa: E731
+    assert tel.on_odometry(o(0.0, 0.0, 1), 0.0)
+    assert not tel.on_odometry(o(0.1, 30.0, 1), 0.1)  # jump without reset: rejected
+    assert tel.on_odometry(o(0.2, 30.0, 2), 0.2)  # reset counter changed: accepted
+    assert tel.pos.pos_ned_m[0] == 30.0
+
+
+def test_trigger_synced_frames_act_once_per_frame():
+    tel, trig = TelemetryState(), FrameTrigger(grace_s=0.004)
+    tel.on_position(pos(0.01), 0.0)
+    tel.on_attitude(att(0.01), 0.0)
+    assert trig.should_act(tel, 0.0, True) and trig.synced
+    assert not trig.should_act(tel, 0.0, False)  # same frame: once
+    tel.on_attitude(att(0.02), 0.01)
+    assert not trig.should_act(tel, 0.01, True)  # waiting for the position half
+    tel.on_position(pos(0.02), 0.011)
+    assert trig.should_act(tel, 0.011, False)
+
+
+def test_trigger_synced_grace_expires_and_falls_back_to_attitude():
+    tel, trig = TelemetryState(), FrameTrigger(grace_s=0.004)
+    tel.on_position(pos(0.01), 0.0)
+    tel.on_attitude(att(0.01), 0.0)
+    trig.should_act(tel, 0.0, True)
+    tel.on_attitude(att(0.02), 0.01)
+    assert not trig.should_act(tel, 0.01, True)
+    assert trig.pending_deadline() == 0.01 + 0.004
+    assert trig.should_act(tel, 0.0145, False)  # grace over: act with what we have
+    assert not trig.synced
+
+
+def test_trigger_unsynced_acts_on_attitude_only():
+    tel, trig = TelemetryState(), FrameTrigger()
+    tel.on_position(pos(0.007), 0.0)
+    tel.on_attitude(att(0.01), 0.0)
+    assert trig.should_act(tel, 0.0, True) and not trig.synced
+    tel.on_position(pos(0.017), 0.0)
+    assert not trig.should_act(tel, 0.0, False)
+    tel.on_attitude(att(0.02), 0.0)
+    assert trig.should_act(tel, 0.0, True)
