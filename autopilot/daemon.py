@@ -200,6 +200,9 @@ class Daemon:
         )
         self.period_s = 1.0 / cfg.rate_hz
         self.link_dead_s = 5.0
+        # Telemetry paces the stream; this timer only fills in when frames are late or slower
+        # than the rate (1.5 periods, so a slightly late frame does not cause a double send).
+        self.fallback_s = 1.5 * self.period_s
         self.stream = O.Stream.OFF
         self.flog = FlightLog()
         self.mission_t0: float | None = None
@@ -253,7 +256,7 @@ class Daemon:
         acted = False
         if self.stream is not O.Stream.OFF and self.trigger.should_act(self.tel, now, new_att):
             acted = self._control_step(now)
-        if not acted and self.stream is not O.Stream.OFF and now - self.last_send_mono >= self.period_s:
+        if not acted and self.stream is not O.Stream.OFF and now - self.last_send_mono >= self.fallback_s:
             self._resend(now)
         if now - self.last_hb_mono >= 1.0:
             self.link.send(self.codec.heartbeat())
@@ -265,7 +268,7 @@ class Daemon:
     def _next_deadline(self, now: float) -> float:
         d = self.last_hb_mono + 1.0
         if self.stream is not O.Stream.OFF:
-            d = min(d, self.last_send_mono + self.period_s)
+            d = min(d, self.last_send_mono + self.fallback_s)
         p = self.trigger.pending_deadline()
         if p is not None:
             d = min(d, p)

@@ -275,8 +275,10 @@ class _Builder:
         hints = get_type_hints(cls)
         fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
         given = {}
+        present: set[str] = set()
         ok = True
         for key, kn, vn in mapping_items(node):
+            present.add(key)
             if key not in fields:
                 hint = difflib.get_close_matches(key, list(fields), n=1)
                 extra = f"; did you mean '{hint[0]}'?" if hint else ""
@@ -291,7 +293,7 @@ class _Builder:
             else:
                 given[key] = v
         for name, f in fields.items():
-            if name in given:
+            if name in present:
                 continue
             has_default = (
                 f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING

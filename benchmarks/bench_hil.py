@@ -3,7 +3,8 @@
 Prints sim-seconds per wall-second at 250 Hz HIL_SENSOR / 1 kHz physics (4 substeps),
 lockstep, no pacing (``--speed 0``), for:
 
-* ``memory``: in process, the stand-in called synchronously (the loop's own cost);
+* ``memory``: in process, the stand-in called synchronously (loop + stand-in cost);
+* ``memory-peek``: in process with the header-peek stand-in below (the plant's own cost);
 * ``udp``: over UDP loopback, the stand-in in a separate process (as with PX4);
 * ``tcp``: over TCP loopback (plant = server on a free port), stand-in in a process;
 * ``udp-peek``: UDP, but the stand-in only peeks at the HIL_SENSOR header (the link
@@ -106,6 +107,8 @@ def bench(kind: str, duration_s: float, sensors: str, kernel: str) -> dict[str, 
     if kind == "memory":
         ap = codec.ScriptedAutopilot([af.hover_throttle] * 4, armed=True)
         transport = CallbackTransport(ap.feed)
+    elif kind == "memory-peek":
+        transport = CallbackTransport(HeaderPeekStandIn(af.hover_throttle).feed)
     elif kind in ("udp", "udp-peek"):
         port = _free_port(socket.SOCK_DGRAM)
         child = _spawn(kind, port, af.hover_throttle)
@@ -159,7 +162,9 @@ def _spawn(kind: str, port: int, throttle: float, wait: bool = True) -> subproce
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--transport", choices=("memory", "udp", "tcp", "udp-peek", "all"), default="all"
+        "--transport",
+        choices=("memory", "memory-peek", "udp", "tcp", "udp-peek", "all"),
+        default="all",
     )
     ap.add_argument("--duration", type=float, default=20.0, help="sim seconds per run")
     ap.add_argument("--sensors", choices=sorted(PROFILES), default="default")
@@ -169,17 +174,19 @@ def main() -> int:
     if args.serve_standin:
         kind, port, thr = args.serve_standin
         return serve_standin(kind, int(port), float(thr))
-    kinds = ("memory", "udp", "tcp", "udp-peek") if args.transport == "all" else (args.transport,)
+    kinds = ("memory", "memory-peek", "udp", "tcp", "udp-peek")
+    if args.transport != "all":
+        kinds = (args.transport,)
     print(f"lockstep, 250 Hz HIL_SENSOR, 1 kHz physics, sensors={args.sensors}, "
           f"{args.duration:g} sim-s per run, {os.cpu_count()} CPUs")  # fmt: skip
     print(f"load average before: {os.getloadavg()[0]:.2f}")
-    print(f"{'link':9} {'kernel':7} {'wall s':>8} {'x real time':>12} {'x lockstep':>11} "
+    print(f"{'link':11} {'kernel':7} {'wall s':>8} {'x real time':>12} {'x lockstep':>11} "
           f"{'x plant CPU':>12} {'frames':>7}")  # fmt: skip
     worst = float("inf")
     for kind in kinds:
         r = bench(kind, args.duration, args.sensors, args.kernel)
         worst = min(worst, r["x_total"])
-        print(f"{kind:9} {r['kernel']:7} {r['wall_s']:8.2f} {r['x_total']:12.1f} "
+        print(f"{kind:11} {r['kernel']:7} {r['wall_s']:8.2f} {r['x_total']:12.1f} "
               f"{r['x_lockstep']:11.1f} {r['x_cpu']:12.1f} {r['frames']:7d}")  # fmt: skip
     print(f"target >= {TARGET_X:g}x: {'met' if worst >= TARGET_X else 'NOT met'} "
           f"(worst {worst:.1f}x); load average after: {os.getloadavg()[0]:.2f}")  # fmt: skip

@@ -27,9 +27,16 @@ from pathlib import Path
 from typing import Literal
 
 from autopilot.config import QuadConfig, repo_config_dir
+from autopilot.control.registry import CONTROLLERS
 from autopilot.mission.schema import Mission, load_mission
 from autopilot.types import ZERO3, Vec3
-from autopilot.yamlio import apply_overrides, build_dataclass, load_yaml_node
+from autopilot.yamlio import (
+    ConfigError,
+    ConfigIssue,
+    apply_overrides,
+    build_dataclass,
+    load_yaml_node,
+)
 from sitl_plant import dynamics
 from sitl_plant.environment import Environment, Gust, WindConfig
 
@@ -80,7 +87,7 @@ class ScenarioFile:
     name: str
     mission: str
     duration_s: float = field(metadata=POS)
-    controller: str = "smc-nn"
+    controller: str = field(default="smc-nn", metadata={"choices": tuple(CONTROLLERS)})
     description: str = ""
     lead_s: float = field(default=1.0, metadata={"ge": 0.0})
     control_rate_hz: float = field(default=1000.0, metadata={"gt": 0.0, "le": 1000.0})
@@ -171,6 +178,20 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         node = apply_overrides(node, overrides, str(path))
     f: ScenarioFile = build_dataclass(ScenarioFile, node, str(path))
     mpath = _resolve_mission_path(f.mission, path)
+    if not mpath.exists():
+        vnode = next((v for k, v in node.value if k.value == "mission"), node)  # type: ignore[union-attr]
+        mark = vnode.start_mark
+        raise ConfigError(
+            [
+                ConfigIssue(
+                    str(path),
+                    mark.line + 1,
+                    mark.column + 1,
+                    "mission",
+                    f"no mission {f.mission!r} (looked for {mpath})",
+                )
+            ]
+        )
     mission = load_mission(mpath)
     return Scenario(
         name=f.name,

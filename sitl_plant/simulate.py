@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import gc
 import math
-from array import array
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -204,7 +203,7 @@ def simulate(
                     break
                 rotor = allocate(out.torque)
                 if (k // ratio) % log_every == 0:
-                    log.add(vs, ref, out, rotor, state.omega_rpm)
+                    log.add(t, vs, ref, out, rotor, state.omega_rpm)
                 px, py, pz = vs.pos_enu_m
                 rx, ry, rz = ref.pos_enu_m
                 err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
@@ -262,20 +261,20 @@ def _onset_item_end(mission_ref: MissionReference, t_onset_s: float) -> float:
 
 
 class _LogBuffers:
-    """Flat float buffers filled in the loop (no per-sample objects kept alive: cheap for
-    the allocator and the garbage collector), viewed as numpy arrays at the end."""
+    """Flat float lists filled in the loop (no per-sample objects kept alive: cheap for
+    the allocator and the garbage collector), turned into numpy arrays at the end.
+    (``list.extend`` of a 3-tuple costs a quarter of ``array('d').extend``.)"""
 
     def __init__(self) -> None:
         self.n = 0
-        self.t = array("d")
-        self.v3 = {
-            k: array("d")
-            for k in ("pos", "vel", "acc", "euler", "rate", "rpos", "rvel", "att", "torque")
+        self.t: list[float] = []
+        self.v3: dict[str, list[float]] = {
+            k: [] for k in ("pos", "vel", "acc", "euler", "rate", "rpos", "rvel", "att", "torque")
         }
-        self.v4 = {k: array("d") for k in ("q", "cmd", "omega")}
-        self.s = {k: array("d") for k in ("ryaw", "thrust", "sat")}
+        self.v4: dict[str, list[float]] = {k: [] for k in ("q", "cmd", "omega")}
+        self.s: dict[str, list[float]] = {k: [] for k in ("ryaw", "thrust", "sat")}
         self.internal_names: tuple[str, ...] | None = None
-        self.internals = array("d")
+        self.internals: list[float] = []
         # bound append/extend methods, unpacked once per sample in add() (hot loop)
         v3, v4, sc = self.v3, self.v4, self.s
         self._sinks = (
@@ -287,13 +286,13 @@ class _LogBuffers:
             *(sc[k].append for k in ("ryaw", "thrust", "sat")),
         )
 
-    def add(self, vs, ref, out, rotor, omega) -> None:
+    def add(self, t_s, vs, ref, out, rotor, omega) -> None:
         """Append one control sample (state, reference, controller output, rotors)."""
         (t, pos, vel, acc, eul, rate, rpos, rvel, att, tor, q, cmd, om, ryaw, thr, sat) = (
             self._sinks
         )
         self.n += 1
-        t(vs.t_s)
+        t(t_s)
         pos(vs.pos_enu_m)
         vel(vs.vel_enu_m_s)
         acc(vs.acc_enu_m_s2)
@@ -321,8 +320,8 @@ class _LogBuffers:
     def to_log(self) -> SimLog:
         n = self.n
 
-        def a1(buf: array) -> np.ndarray:
-            return np.frombuffer(buf, dtype=float).copy()
+        def a1(buf: list[float]) -> np.ndarray:
+            return np.fromiter(buf, dtype=float, count=len(buf))
 
         def a3(key: str) -> np.ndarray:
             return a1(self.v3[key]).reshape(n, 3)

@@ -271,6 +271,35 @@ def write_csv(results: Sequence[SweepResult], path: str | Path) -> Path:
     return p
 
 
+def read_csv(path: str | Path) -> list[SweepResult]:
+    """Results back from :func:`write_csv` (to re-plot or re-tabulate without re-running)."""
+
+    def reach(v: str) -> float | None:
+        return None if v == "-" else float(v)
+
+    out = []
+    with Path(path).open(newline="") as fh:
+        for row in csv.DictReader(fh):
+            point = SweepPoint(
+                row["controller"],
+                float(row["mass_scale"]),
+                float(row["inertia_scale"]),
+                float(row["wind_n"]),
+                float(row["motor_tc_s"]),
+            )
+            out.append(
+                SweepResult(
+                    point,
+                    row["status"],
+                    row["stable"] == "1",
+                    row["in_band"] == "1",
+                    (reach(row["reach_x_s"]), reach(row["reach_y_s"]), reach(row["reach_z_s"])),
+                    float(row["sse_max_m"]),
+                )
+            )
+    return out
+
+
 def summary_rows(results: Sequence[SweepResult]) -> list[dict[str, object]]:
     """Per controller: runs, stable, in band, worst reach among in-band runs."""
     rows = []
@@ -347,8 +376,10 @@ def write_heatmap(results: Sequence[SweepResult], path: str | Path) -> Path:
                 ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7)
     axes[0][0].set_ylabel("mass scale")
     if im is not None:
-        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="fraction in +-0.02 m band")
+        cax = fig.add_axes((0.89, 0.2, 0.015, 0.62))
+        fig.colorbar(im, cax=cax, label="fraction in +-0.02 m band")
     fig.suptitle("Robustness sweep (inertia scale and motor T_m pooled)", fontsize=9)
+    fig.subplots_adjust(bottom=0.2, top=0.82, left=0.08, right=0.86, wspace=0.35)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(p, dpi=110)
@@ -366,6 +397,11 @@ def ablation_variants() -> list[tuple[str, dict[str, float]]]:
     bare = {f: 0.0 for f in FLAGS}
     out.append(("base (all off)", bare))
     out += [(f"base + {f[4:]}", {**bare, f: 1.0}) for f in FLAGS]
+    # the limits only bind when they are tight: anti-windup at the thesis's 12 deg tilt
+    out += [
+        ("full, tilt 12 deg", {"tilt_max_deg": 12.0}),
+        ("full - antiwindup, tilt 12 deg", {"tilt_max_deg": 12.0, "use_antiwindup": 0.0}),
+    ]
     return out
 
 

@@ -46,6 +46,7 @@ class VehicleLog:
     bad_setpoints: int = 0
     max_sp_tilt_rad: float = 0.0
     mode_requests: list = field(default_factory=list)  # (sim_t, mode name)
+    telemetry_times: list = field(default_factory=list)  # wall time of each frame sent
 
 
 class FakeVehicle:
@@ -301,6 +302,7 @@ class FakeVehicle:
 
     def _telemetry(self, frame: int) -> None:
         ms = int(round(self.t * 1000))
+        self.log.telemetry_times.append(time.monotonic())
         att = mavlink2.MAVLink_attitude_quaternion_message(ms, *self.q, 0.0, 0.0, 0.0, [0.0] * 4)
         lpn = mavlink2.MAVLink_local_position_ned_message(ms, *self.pos, *self.vel)
         if self.synced:

@@ -32,13 +32,13 @@ CASES = {
             ),
         ],
     ),
-    "alias_bomb.yaml": (
+    "alias_bomb.yaml": (  # a "billion laughs": 9**9 strings if expanded
         True,
         [
             (
                 4,
-                11,
-                "defaults",
+                4,
+                "i[8][8][8][8][8][8][8][7]",
                 "YAML aliases/anchors are not allowed",
             ),
         ],

@@ -16,7 +16,7 @@ TABLE_4_3_SMC_NN_REACH_S = {"x": 4.750, "y": 4.328, "z": 3.240}
 
 
 @pytest.fixture(scope="module")
-def step_runs(request):
+def step_runs():
     from autopilot.config import load_quad_config
 
     cfg = load_quad_config()
@@ -57,3 +57,25 @@ def test_pid_is_stable_on_every_scenario(quad_config, scenario):
     assert m.max_tilt_deg < 20.0
     for axis in ("x", "y", "z"):
         assert m.axes[axis].sse_m < 0.02, axis
+
+
+def test_tanh_reaches_faster_than_sigmoid(quad_config, step_runs):
+    # thesis Figs 4.2-4.3: tanh has the faster reaching time
+    import dataclasses
+
+    nn = dataclasses.replace(quad_config.nn, activation="sigmoid")
+    sig = simulate(load_scenario("step"), dataclasses.replace(quad_config, nn=nn), "smc-nn")
+    tanh = step_runs["smc-nn"]
+    assert sig.status == "ok"
+    for axis in ("x", "y"):
+        assert tanh.metrics.axes[axis].reach_s < sig.metrics.axes[axis].reach_s
+
+
+def test_adaptation_does_not_depend_on_control_rate(quad_config, step_runs):
+    # per-second NN form: 250 Hz control gives the 1 kHz reaching times
+    slow = simulate(load_scenario("step", ["control_rate_hz=250.0"]), quad_config, "smc-nn")
+    fast = step_runs["smc-nn"]
+    for axis in ("x", "y", "z"):
+        assert slow.metrics.axes[axis].reach_s == pytest.approx(
+            fast.metrics.axes[axis].reach_s, abs=0.02
+        )

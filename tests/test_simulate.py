@@ -37,6 +37,14 @@ def test_scenario_errors_name_file_and_key(tmp_path):
     assert "bad.yaml:5:3" in msg and "world.mass_scael" in msg and "mass_scale" in msg
     with pytest.raises(FileNotFoundError):
         load_scenario("no-such-scenario")
+    nomission = tmp_path / "nomission.yaml"
+    nomission.write_text("name: x\nduration_s: 5\nmission: nosuch\n")
+    with pytest.raises(ConfigError, match=r"nomission.yaml:3:10: mission: no mission 'nosuch'"):
+        load_scenario(str(nomission))
+    badctrl = tmp_path / "badctrl.yaml"
+    badctrl.write_text("name: x\nmission: step\nduration_s: 5\ncontroller: lqr\n")
+    with pytest.raises(ConfigError, match=r"badctrl.yaml:4:13: controller: expected one of"):
+        load_scenario(str(badctrl))
 
 
 def test_run_ok_log_and_metrics(quad_config, short_step):
@@ -60,10 +68,14 @@ def test_run_ok_log_and_metrics(quad_config, short_step):
     )
 
 
-def test_hover_before_step_holds(quad_config, short_step):
-    r = simulate(short_step, quad_config, "smc")
-    pre = r.log.t_s < r.onset_s
-    assert np.max(np.abs(r.log.pos_enu_m[pre] - (0.0, 0.0, 2.0))) < 1e-3
+@pytest.mark.parametrize("controller", ["smc", "smc-nn", "pid"])
+def test_hover_holds_1_mm_for_9_s(quad_config, controller):
+    # GIVEN 9 s of the mission's pre-step hover at (0, 0, 2) m
+    s = load_scenario("step", ["lead_s=9.0", "duration_s=9.0"])
+    r = simulate(s, quad_config, controller)
+    # THEN every controller holds the point within 1 mm
+    assert r.status == "ok" and r.log.t_s[-1] < r.onset_s
+    assert np.max(np.abs(r.log.pos_enu_m - (0.0, 0.0, 2.0))) < 1e-3
 
 
 def test_deterministic(quad_config, short_step):

@@ -60,8 +60,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--out", default=None, help="output .plan (default: stdout)")
     e.set_defaults(func=cmd_export)
 
-    p.set_defaults(func=lambda a: p.print_help() or 2)
-
 
 def _print_error(exc: ConfigError) -> int:
     for issue in exc.issues:
@@ -145,4 +143,6 @@ def _write(out: str | None, text: str) -> int:
     return 0
 
 
-main = cmd_validate
+def main(args: argparse.Namespace) -> int:
+    """Run the selected ``mission`` sub-command."""
+    return int(args.func(args))

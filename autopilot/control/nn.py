@@ -19,7 +19,8 @@ Two update rules (``NnConfig.update``), see docs/thesis-deviations.md:
 Per-second form. The thesis's update is per sample; here gamma is a rate
 [1/(m^2 s)] and each update adds ``dt_s * alpha'``, so the adaptation (and the flight)
 does not depend on the control rate. A per-sample gamma_thesis equals gamma * dt.
-alpha is clipped to [alpha_min, alpha_max] after every update.
+alpha is clipped to [alpha_min, alpha_max] after every update (on every axis, also
+those with gamma = 0).
 """
 
 from __future__ import annotations
@@ -137,7 +138,6 @@ class AlphaAdaptation:
             return
         for i in range(3):
             g = self.gamma[i]
-            if g == 0.0:
-                continue
-            new = alpha[i] + dt_s * alpha_rate(e[i], h[i], g, kind, a, rule)  # eq. 3.23
+            rate = alpha_rate(e[i], h[i], g, kind, a, rule) if g != 0.0 else 0.0
+            new = alpha[i] + dt_s * rate  # eq. 3.23, per-second form
             alpha[i] = lo_[i] if new < lo_[i] else (hi_[i] if new > hi_[i] else new)

@@ -415,7 +415,7 @@ class _Loader:
         try:
             return build_dataclass(cls, node, self.file, key_path)
         except ConfigError as exc:
-            self.issues.extend(_drop_echoes(exc.issues))
+            self.issues.extend(exc.issues)
             return None
 
     def load(self, root: yaml.Node | None) -> Mission:
@@ -669,27 +669,6 @@ class _Loader:
 
 
 _EMPTY = "mission has no items; expected at least one (e.g. '- takeoff: {altitude_m: 2}')"
-
-
-def _drop_echoes(issues: list[ConfigIssue]) -> list[ConfigIssue]:
-    """Drop "missing required key" issues for keys that are present but invalid.
-
-    yamlio reports an invalid value and then the same key as missing; keep the first.
-    """
-    out = []
-    for i in issues:
-        if i.message == "missing required key" and any(
-            o is not i
-            and o.message != "missing required key"
-            and (
-                o.key_path == i.key_path
-                or o.key_path.startswith((i.key_path + ".", i.key_path + "["))
-            )
-            for o in issues
-        ):
-            continue
-        out.append(i)
-    return out
 
 
 def _value_node(node: yaml.Node | None, key: str) -> yaml.Node | None:

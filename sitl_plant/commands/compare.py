@@ -35,7 +35,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "compare",
         help="run every registered controller on one scenario and print one table",
-        description=__doc__.splitlines()[0],
+        description="Run every registered controller on one scenario and print one table.",
     )
     add_common_arguments(p)
     p.set_defaults(func=main)

@@ -42,7 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "sim",
         help="fly one scenario in process and print its metrics",
-        description=__doc__.splitlines()[0],
+        description="Fly one scenario in process and print its metrics.",
     )
     add_common_arguments(p)
     p.add_argument(

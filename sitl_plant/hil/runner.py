@@ -288,14 +288,17 @@ class HilPlant:
     def _sense(self) -> bytes:
         """Sample the sensors at the current sim time and send the frame's messages.
 
-        HIL_SENSOR goes last: when the autopilot reacts to it, the HIL_GPS and
-        HIL_STATE_QUATERNION of the same instant are already in.
+        One datagram (or one TCP write) per frame: HIL_GPS and HIL_STATE_QUATERNION when
+        due, HEARTBEAT when due, and HIL_SENSOR last, so that when the autopilot reacts
+        to HIL_SENSOR the GPS fix and ground truth of the same instant are already in.
+        Returns the HIL_SENSOR bytes (re-sent alone if its answer does not come).
         """
         t_us = self.time_usec
         truth = self._truth()
+        parts: list[bytes] = []
         fix = self.sensors.gps(truth)
         if fix is not None:
-            self._send(self._enc.hil_gps(t_us, fix))
+            parts.append(self._enc.hil_gps(t_us, fix))
             self.stats.gps_frames += 1
         if self._state_interval_us > 0 and t_us >= self._next_state_usec:
             gt = codec.GroundTruth(
@@ -305,14 +308,15 @@ class HilPlant:
                 truth.rate_flu_rad_s,
                 truth.specific_force_flu_m_s2,
             )
-            self._send(self._enc.hil_state_quaternion(t_us, gt, *self.cfg.home))
+            parts.append(self._enc.hil_state_quaternion(t_us, gt, *self.cfg.home))
             self.stats.state_frames += 1
             self._next_state_usec = max(self._next_state_usec + self._state_interval_us, t_us + 1)
         if t_us >= self._next_heartbeat_usec:
-            self._send(self._enc.heartbeat())
+            parts.append(self._enc.heartbeat())
             self._next_heartbeat_usec = t_us + self._usec(self.cfg.heartbeat_period_s)
         frame = self._enc.hil_sensor(t_us, self.sensors.sample(truth))
-        self._send(frame)
+        parts.append(frame)
+        self._send(b"".join(parts))
         self.stats.sensor_frames += 1
         return frame
 

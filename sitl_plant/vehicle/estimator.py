@@ -1,4 +1,4 @@
-"""The virtual Pixhawk's honest state estimator: HIL_SENSOR + HIL_GPS -> attitude, velocity, position.
+"""The virtual Pixhawk's honest estimator: HIL_SENSOR + HIL_GPS -> attitude, velocity, position.
 
 It sees only what a real flight controller sees (IMU, magnetometer, barometer, GPS) and
 never the plant's truth. It is a pure module: time comes from the samples, there is no
@@ -23,24 +23,31 @@ Interface (used by the virtual Pixhawk runner)
 Algorithm (see ``docs/estimator.md``)
 -------------------------------------
 * Attitude: explicit complementary filter on the quaternion (Mahony, Hamel & Pflimlin,
-  IEEE TAC 2008), structured like PX4's ``attitude_estimator_q``: the accelerometer
-  corrects tilt against gravity (compensated by the GPS-derived acceleration), the
-  magnetometer corrects heading only (about the NED down axis, minus the declination),
-  an integral term estimates the gyro bias, and a high initial gain aligns it quickly.
-  The first sample aligns the attitude directly from accel + mag.
+  IEEE TAC 2008), structured like PX4's ``attitude_estimator_q``. The first sample
+  aligns the attitude from accel (tilt) and mag (heading); a high-gain phase of
+  ``att_init_time_s`` follows, and if the vehicle stays still through it the mean gyro
+  reading becomes the gyro bias. Afterwards the magnetometer corrects heading only
+  (about the NED down axis, minus the declination) and an integral term tracks the
+  gyro bias. Tilt is corrected against gravity by the accelerometer only while GPS
+  does not aid the filter; with GPS it is *velocity aided*: the horizontal NED
+  accelerometer bias that the velocity filter estimates is, to first order, the
+  attitude error ``dtheta x f``, so it is moved into the attitude (and out of the bias,
+  leaving the filter's prediction unchanged) at rate ``att_k_vel``. This is what an
+  EKF's GPS-velocity update does to its tilt states; accelerations do not bias it.
 * Translation: three decoupled linear Kalman filters in NED. North and east each carry
   (position, velocity, accelerometer bias); down also carries the barometer offset.
-  The NED acceleration ``R(q) f + g`` drives the prediction at the IMU rate (plain
+  The NED acceleration ``R(q) f + g - b`` drives the prediction at the IMU rate (plain
   floats); the covariance is propagated in closed form only at measurement events.
-  Barometer samples are averaged and fused every ``baro_fuse_period_s``.
+  Barometer samples are averaged and fused every ``baro_fuse_period_s``; the baro holds
+  the height the vehicle booted at (home altitude), GPS height corrects it slowly.
 * GPS delay: a fix is taken as valid at ``arrival - gps_delay_s`` (PX4
   ``EKF2_GPS_DELAY`` semantics: HIL_GPS ``time_usec`` is the send time), or at its
   ``t_s`` when that is older (an in-process sample that carries its time of validity);
   arrival is the newest sensor sample's time. The innovation is formed against
   the buffered estimate at that time (interpolated, plus the later corrections), and
   the correction is propagated to the present through the filter's transition matrix.
-* Validity, as PX4: ``attitude_valid`` once the initial alignment phase has passed and
-  the accelerometer agrees with the estimate; ``position_valid``/``velocity_valid``
+* Validity, as PX4: ``attitude_valid`` (latched) once the alignment phase has passed and
+  the accelerometer agrees with the estimate (or GPS aids it); ``position_valid``/``velocity_valid``
   while GPS with fix >= 3, >= 6 satellites, eph <= 3 m and epv <= 5 m has been fused
   continuously for ``gps_check_time_s`` and the newest fusion is younger than
   ``gps_timeout_s`` (PX4 ``EKF2_NOAID_TOUT``). Without GPS the horizontal filter fuses a
@@ -80,9 +87,14 @@ _GYRO_MAX_RAD_S = 100.0
 _MAG_MAX_GAUSS = 100.0
 _PRESSURE_RANGE_HPA = (1.0, 1200.0)
 _POS_ABS_MAX_M = 1.0e7
-# At-rest gyro calibration during the alignment: tolerated deviation of one sample.
-_CAL_RATE_TOL_RAD_S = 0.1
-_CAL_ACC_TOL_M_S2 = 1.5
+# At-rest gyro calibration during the alignment: tolerated deviation of one sample from
+# the first (about 8 sigma of the default sensors' noise).
+_CAL_RATE_TOL_RAD_S = 0.08
+_CAL_ACC_TOL_M_S2 = 0.5
+# ... and of the mean over the second half of the window from that over the first half
+# (a turn at 0.01 rad/s moves a 0.2 G horizontal field by 0.002 G in 1 s).
+_CAL_ACC_MEAN_TOL_M_S2 = 0.05
+_CAL_MAG_MEAN_TOL_GAUSS = 0.002
 _VEL_ABS_MAX_M_S = 1.0e3
 
 # ISA barometric formula (the one PX4's baro driver uses): h = T0/L * (1 - (p/p0)^(R L / g M)).
@@ -105,6 +117,7 @@ class EstimatorConfig:
         Earth-field declination [deg], east of true north positive.
     mag_inclination_deg : float
         Earth-field inclination [deg], down positive; used to reject disturbed mag samples.
+        Home and field default to ``sitl_plant.sensors.SensorConfig``'s (PX4 SITL's Zurich).
     mag_inclination_gate_deg : float
         A mag sample whose inclination differs more than this [deg] is not used.
     gravity_m_s2 : float
@@ -124,8 +137,8 @@ class EstimatorConfig:
     att_valid_err_deg : float
         Attitude is declared valid only if accel and estimate agree within this [deg].
     acc_gate_m_s2 : float
-        The tilt correction is skipped while |compensated specific force| differs from
-        g by more than this [m/s^2] (free fall, impacts).
+        The accel tilt correction (used without GPS) is skipped while |specific force|
+        differs from g by more than this [m/s^2] (manoeuvres, free fall, impacts).
     att_k_vel : float
         Rate [1/s] at which, while GPS aids the filter, the horizontal NED accelerometer
         bias estimated by the velocity filter is moved into the attitude as a tilt
@@ -182,8 +195,8 @@ class EstimatorConfig:
     home_lat_deg: float = field(default=47.397742, metadata={"ge": -90.0, "le": 90.0})
     home_lon_deg: float = field(default=8.545594, metadata={"ge": -180.0, "le": 180.0})
     home_alt_m: float = field(default=488.0, metadata={"ge": -1000.0, "le": 20000.0})
-    mag_declination_deg: float = field(default=0.0, metadata={"ge": -180.0, "le": 180.0})
-    mag_inclination_deg: float = field(default=60.0, metadata={"ge": -90.0, "le": 90.0})
+    mag_declination_deg: float = field(default=3.2, metadata={"ge": -180.0, "le": 180.0})
+    mag_inclination_deg: float = field(default=63.6, metadata={"ge": -90.0, "le": 90.0})
     mag_inclination_gate_deg: float = field(default=30.0, metadata={"gt": 0.0, "le": 180.0})
     gravity_m_s2: float = field(default=9.81, metadata=_POS)
     att_kp_acc: float = field(default=0.2, metadata=_NONNEG)
@@ -460,6 +473,12 @@ class Estimator:
         self._cal_n = 0
         self._cal_sx = self._cal_sy = self._cal_sz = 0.0
         self._cal_moving = False
+        self._cal_f0: Vec3 = (0.0, 0.0, 0.0)
+        self._cal_g0: Vec3 = (0.0, 0.0, 0.0)
+        # mag and accel sums over the two halves of the alignment window: a slow turn
+        # the gyro check cannot see moves the mean field between them
+        # per half: [n_imu, sum fx, fy, fz, n_mag, sum mx, my, mz]
+        self._cal_halves = [[0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0] for _ in range(2)]
         # translation: [p, v, b] north/east, [p, v, b, o] down
         self._pn = self._pe = self._pd = 0.0
         self._vn = self._ve = self._vd = 0.0
@@ -558,7 +577,14 @@ class Estimator:
         """Append the present (pn, pe, pd, vn, ve, vd) to the delay buffer."""
         head = self._head
         self._buf[head] = (
-            self._seq, self._t, self._pn, self._pe, self._pd, self._vn, self._ve, self._vd
+            self._seq,
+            self._t,
+            self._pn,
+            self._pe,
+            self._pd,
+            self._vn,
+            self._ve,
+            self._vd,
         )
         self._seq += 1
         self._head = head + 1 if head + 1 < self._buf_len else 0
@@ -626,9 +652,7 @@ class Estimator:
             return out
         t = self._t
         att_valid = self._att_valid
-        pos_valid = (
-            att_valid and self._aiding and t - self._t_gps_fused <= self._cfg.gps_timeout_s
-        )
+        pos_valid = att_valid and self._aiding and t - self._t_gps_fused <= self._cfg.gps_timeout_s
         out = EstimatorOutput(
             t_s=t,
             pos_ned_m=(self._pn, self._pe, self._pd),
@@ -716,14 +740,14 @@ class Estimator:
             # Mahony: measured down (-f) x estimated down (0, 0, 1), in NED
             dnorm = math.sqrt(fn * fn + fe * fe + fd * fd)
             if dnorm > 1e-6:
-                if aligning:
-                    self._acc_err_cos += 0.05 * (-fd / dnorm - self._acc_err_cos)
+                self._acc_err_cos += 0.05 * (-fd / dnorm - self._acc_err_cos)
                 if abs(dnorm - g) < c.acc_gate_m_s2:
                     k = kp_acc / dnorm
                     cn = -k * fe
                     ce = k * fn
-        if not self._att_valid and not aligning and self._acc_err_cos >= self._cos_valid:
-            self._att_valid = True
+        if not self._att_valid and not aligning:
+            # converged: the accel agrees with the estimate, or GPS velocity aids the tilt
+            self._att_valid = velocity_aided or self._acc_err_cos >= self._cos_valid
         # heading: mag rotated into NED, compared with the declination (about down only)
         if mag is not None and kp_mag > 0.0:
             mx, my, mz = mag
@@ -757,8 +781,18 @@ class Estimator:
             self._gbx, self._gby, self._gbz = gbx, gby, gbz
         if aligning:
             self._calibrate(gyr, fx, fy, fz, g)
+            half = self._cal_halves[0 if self._t - self._t0 < 0.5 * c.att_init_time_s else 1]
+            half[0] += 1
+            half[1] += fx
+            half[2] += fy
+            half[3] += fz
+            if mag is not None:
+                half[4] += 1
+                half[5] += mag[0]
+                half[6] += mag[1]
+                half[7] += mag[2]
         elif self._cal_n:
-            if not self._cal_moving:
+            if not self._cal_moving and self._cal_still_halves():
                 # at rest through the alignment: the mean gyro reading is its bias
                 bmax = c.gyro_bias_max_rad_s
                 inv_n = 1.0 / self._cal_n
@@ -818,17 +852,45 @@ class Estimator:
         if not abs(pn + pe + pd + vn + ve + vd + n0 + n1 + n2 + n3) < 1e12:
             self._numeric_reset()
 
+    def _cal_still_halves(self) -> bool:
+        """True if the mean accel and mean mag stayed put between the window's halves."""
+        a, b = self._cal_halves
+        if a[0] == 0 or b[0] == 0:
+            return False
+        for i in (1, 2, 3):
+            if abs(b[i] / b[0] - a[i] / a[0]) > _CAL_ACC_MEAN_TOL_M_S2:
+                return False
+        if a[4] and b[4]:
+            for i in (5, 6, 7):
+                if abs(b[i] / b[4] - a[i] / a[4]) > _CAL_MAG_MEAN_TOL_GAUSS:
+                    return False
+        return True
+
     def _calibrate(self, gyr: Vec3, fx: float, fy: float, fz: float, g: float) -> None:
-        """Accumulate the gyro mean while aligning; any motion cancels the calibration."""
+        """Accumulate the gyro mean while aligning; any sign of motion cancels it.
+
+        Motion: a rate beyond ``gyro_bias_max_rad_s``, a rate or specific force that
+        departs from the first sample (a turning vehicle's accel direction changes),
+        or a specific force that is not gravity.
+        """
         gx, gy, gz = gyr
-        if self._cal_n:
-            inv_n = 1.0 / self._cal_n
-            moving = (
-                abs(gx - self._cal_sx * inv_n) > _CAL_RATE_TOL_RAD_S
-                or abs(gy - self._cal_sy * inv_n) > _CAL_RATE_TOL_RAD_S
-                or abs(gz - self._cal_sz * inv_n) > _CAL_RATE_TOL_RAD_S
-            )
-            if moving or abs(math.sqrt(fx * fx + fy * fy + fz * fz) - g) > _CAL_ACC_TOL_M_S2:
+        if self._cal_n == 0:
+            self._cal_f0 = (fx, fy, fz)
+            self._cal_g0 = (gx, gy, gz)
+        else:
+            bmax = self._cfg.gyro_bias_max_rad_s
+            g0x, g0y, g0z = self._cal_g0
+            f0x, f0y, f0z = self._cal_f0
+            tol_w, tol_f = _CAL_RATE_TOL_RAD_S, _CAL_ACC_TOL_M_S2
+            still = (
+                -bmax <= gx <= bmax and -bmax <= gy <= bmax and -bmax <= gz <= bmax
+                and -tol_w <= gx - g0x <= tol_w and -tol_w <= gy - g0y <= tol_w
+                and -tol_w <= gz - g0z <= tol_w
+                and -tol_f <= fx - f0x <= tol_f and -tol_f <= fy - f0y <= tol_f
+                and -tol_f <= fz - f0z <= tol_f
+                and abs(math.sqrt(fx * fx + fy * fy + fz * fz) - g) <= tol_f
+            )  # fmt: skip
+            if not still:
                 self._cal_moving = True
         self._cal_n += 1
         self._cal_sx += gx
@@ -854,8 +916,7 @@ class Estimator:
             _kf_predict(self._pv, tau, self._qa, self._qb, self._qo)
             self._tv_cov = t
 
-    def _apply(self, t_ref: float, dh_n: tuple[float, float, float],
-               dh_e: tuple[float, float, float], dv: tuple[float, float, float, float]) -> None:  # fmt: skip
+    def _apply(self, t_ref: float, dh_n: Vec3, dh_e: Vec3, dv: tuple[float, ...]) -> None:
         """Add corrections valid at t_ref to the present state (propagated by F(t - t_ref))."""
         tau = self._t - t_ref
         h = 0.5 * tau * tau
@@ -1013,7 +1074,7 @@ class Estimator:
     def _gps_fuse(self, t: float, t_m: float, pos: Vec3, vel: Vec3,
                   r_h: float, r_v: float, r_vel: float) -> None:  # fmt: skip
         """Sequential scalar updates at the fix's time of validity, applied now."""
-        gate2 = self._cfg.gps_gate_sigma ** 2
+        gate2 = self._cfg.gps_gate_sigma**2
         xpn, xpe, xpd, xvn, xve, xvd = self._lookup_delayed(t_m)
         # ---- horizontal (north and east share one covariance)
         self._prop_cov_h(t)

@@ -1,0 +1,218 @@
+"""smc-nn-plus: unit checks of each addition, and pinned closed-loop figures (with bands).
+
+The closed-loop bands are the issue's goals tightened around what the variant measured
+when it was tuned (docs/beyond-thesis.md): a change that makes it slower, overshoot or
+chatter more fails here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from autopilot.control.se3 import gains_from_extra
+from autopilot.control.smc_nn_plus import (
+    FLAGS,
+    PositionReferenceModel,
+    SmcNnPlusAttitude,
+    SmcNnPlusGains,
+    SmcNnPlusPosition,
+    build_smc_nn_plus,
+)
+from autopilot.frames import quat_from_euler_zyx
+from autopilot.types import AttitudeCommand, Reference, VehicleState
+
+
+def _state(pos=(0.0, 0.0, 2.0), vel=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0), rate=(0.0, 0.0, 0.0)):
+    return VehicleState(0.0, pos, vel, quat_from_euler_zyx(*euler), rate, euler)
+
+
+# ----------------------------------------------------------------------------- units
+def test_reference_model_step_is_smooth_exact_and_feasible():
+    acc = 3.0
+    m = PositionReferenceModel(acc)
+    dt = 0.001
+    m.update(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # starts at the vehicle, at rest
+    xs, vs, accs = [], [], []
+    for _ in range(2500):
+        x, v, a = m.update(1.0, 0.0, 0.0, dt, 0.0, 0.0)
+        xs.append(x)
+        vs.append(v)
+        accs.append(a)
+    t_plan = math.sqrt(7.5132 / acc)  # 1.58 s
+    k_end = int(t_plan / dt) + 2
+    assert max(xs) <= 1.0 + 1e-9  # no overshoot
+    assert xs[k_end] == pytest.approx(1.0, abs=1e-9) and vs[k_end] == 0.0
+    assert xs[int(0.9 * t_plan / dt)] < 0.999  # does not arrive early
+    assert max(abs(a) for a in accs) == pytest.approx(acc, rel=0.01)
+    # continuous acceleration: no jump between samples
+    assert max(abs(b - a) for a, b in zip(accs, accs[1:], strict=False)) < 0.05
+    assert abs(accs[0]) < 1e-3
+
+
+def test_reference_model_passes_a_consistent_ramp_without_lag():
+    m = PositionReferenceModel(2.0)
+    dt = 0.001
+    for k in range(3000):
+        t = k * dt
+        x, v, a = m.update(0.5 * t, 0.5, 0.0, dt if k else 0.0, 0.0, 0.5)
+    assert x == pytest.approx(0.5 * t, abs=1e-9)
+    assert v == pytest.approx(0.5, abs=1e-9)
+    assert a == pytest.approx(0.0, abs=1e-9)
+
+
+def test_zero_error_gives_hover_thrust_and_zero_torque(quad_config):
+    ctrl = build_smc_nn_plus(quad_config)
+    out = ctrl.update(0.0, _state(), Reference(0.0, (0.0, 0.0, 2.0)))
+    out = ctrl.update(0.001, _state(), Reference(0.001, (0.0, 0.0, 2.0)))
+    af = quad_config.airframe
+    assert out.torque.valid
+    assert out.torque.thrust_n == pytest.approx(af.mass_kg * af.gravity_m_s2, rel=1e-9)
+    assert out.torque.torque_flu_n_m == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+
+
+def test_integral_removes_a_constant_offset(quad_config):
+    # GIVEN the vehicle held 5 cm below the reference, at rest
+    on = SmcNnPlusPosition(quad_config, SmcNnPlusGains(use_smooth_ref=0.0))
+    off = SmcNnPlusPosition(quad_config, SmcNnPlusGains(use_smooth_ref=0.0, use_integral=0.0))
+    st = _state(pos=(0.0, 0.0, 1.95))
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    for k in range(2000):
+        a = on.update(k * 0.001, st, ref)
+        b = off.update(k * 0.001, st, ref)
+    # THEN the integral keeps pushing harder, the plain law does not
+    assert on.sigma[2] == pytest.approx(0.05 * 1.999, rel=1e-3)
+    assert a.thrust_n > b.thrust_n + 0.5
+    assert off.sigma == [0.0, 0.0, 0.0]
+
+
+def test_antiwindup_freezes_the_integral_while_tilt_saturates(quad_config):
+    g = SmcNnPlusGains(use_smooth_ref=0.0, tilt_max_deg=5.0)
+    aw = SmcNnPlusPosition(quad_config, g)
+    wind = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_antiwindup=0.0))
+    st = _state()
+    ref = Reference(0.0, (5.0, 0.0, 2.0))  # far: the 5 deg tilt limit is hit
+    for k in range(1000):
+        aw.update(k * 0.001, st, ref)
+        wind.update(k * 0.001, st, ref)
+    assert abs(aw.sigma[0]) < 0.01  # only the very first sample integrated
+    assert wind.sigma[0] == pytest.approx(5.0 * 0.999, rel=1e-3)
+
+
+def test_beta_adapts_and_leaks_back(quad_config):
+    pos = SmcNnPlusPosition(quad_config, SmcNnPlusGains(use_smooth_ref=0.0))
+    st = _state(pos=(-0.3, 0.0, 2.0))
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    for k in range(300):
+        pos.update(k * 0.001, st, ref)
+    assert pos.beta[0] > pos.beta0[0]  # pushed away: beta grows
+    st = _state(pos=(0.0, 0.0, 2.0))
+    pos.sigma = [0.0, 0.0, 0.0]
+    for k in range(300, 8000):
+        pos.update(k * 0.001, st, ref)
+    assert pos.beta[0] == pytest.approx(pos.beta0[0], rel=0.02)  # leak back
+    assert pos.gains.adapt_min * pos.beta0[0] <= pos.beta[0] <= pos.gains.adapt_max * pos.beta0[0]
+
+
+def test_boundary_layer_and_lag_lead(quad_config):
+    g = SmcNnPlusGains()
+    att = SmcNnPlusAttitude(quad_config, g)
+    ixx = quad_config.airframe.inertia_kg_m2[0]
+    # a large error saturates the layer: u = beta (no feed-forward, no rate)
+    cmd = AttitudeCommand(10.0, (0.5, 0.0, 0.0))
+    tq1 = att.update(0.0, _state(), cmd)
+    assert tq1.torque_flu_n_m[0] == pytest.approx(ixx * g.att_beta_rp, rel=1e-9)
+    # a changed demand one step later is led by T_m / dt times its change
+    cmd2 = AttitudeCommand(10.0, (0.01, 0.0, 0.0))
+    tq2 = att.update(0.001, _state(), cmd2)
+    u2 = g.att_beta_rp * (g.att_alpha_rp * 0.01) / g.att_phi_rp
+    t_m = quad_config.airframe.motor.time_constant_s
+    expected = ixx * (u2 + t_m / 0.001 * (u2 - g.att_beta_rp))
+    assert tq2.torque_flu_n_m[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_gains_validation_names_the_key(quad_config):
+    bad = dataclasses.replace(quad_config, extra_gains={"smc_nn_plus": {"alpha_q": 1.0}})
+    with pytest.raises(ValueError, match=r"extra_gains\.smc_nn_plus\.alpha_q: unknown key"):
+        build_smc_nn_plus(bad)
+    bad = dataclasses.replace(quad_config, extra_gains={"smc_nn_plus": {"use_integral": 0.5}})
+    with pytest.raises(ValueError, match=r"extra_gains\.smc_nn_plus\.use_integral"):
+        build_smc_nn_plus(bad)
+    bad = dataclasses.replace(quad_config, extra_gains={"smc_nn_plus": {"beta_xy": 0.0}})
+    with pytest.raises(ValueError, match=r"extra_gains\.smc_nn_plus\.beta_xy: must be > 0"):
+        build_smc_nn_plus(bad)
+    g = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
+    assert all(getattr(g, f) == 1.0 for f in FLAGS)
+
+
+def test_non_finite_state_is_invalid(quad_config):
+    ctrl = build_smc_nn_plus(quad_config)
+    out = ctrl.update(0.0, _state(vel=(math.inf, 0.0, 0.0)), Reference(0.0, (0.0, 0.0, 2.0)))
+    assert not out.attitude.valid
+
+
+# ----------------------------------------------------------------------------- closed loop
+@pytest.fixture(scope="module")
+def runs():
+    """Every run the pins need, once (about 10 s in all)."""
+    from autopilot.config import load_quad_config
+    from sitl_plant.scenario import load_scenario
+    from sitl_plant.simulate import simulate
+
+    cfg = load_quad_config()
+    out = {}
+    for sc in ("step", "step-mass120", "step-wind", "step-gust"):
+        out[("smc-nn-plus", sc)] = simulate(load_scenario(sc), cfg, "smc-nn-plus")
+    for name in ("smc-nn", "se3", "smc", "pid"):
+        out[(name, "step-gust")] = simulate(load_scenario("step-gust"), cfg, name)
+    out[("smc-nn", "step")] = simulate(load_scenario("step"), cfg, "smc-nn")
+    return out
+
+
+#: (scenario, axis) -> upper bound on the reach time [s]: the issue's goal (1.7 / 2.7 s),
+#: tightened to the tuned figure + about 0.1 s.
+REACH_MAX = {
+    ("step", "x"): 1.67, ("step", "y"): 1.68, ("step", "z"): 2.15,
+    ("step-mass120", "x"): 1.6, ("step-mass120", "y"): 1.6, ("step-mass120", "z"): 2.05,
+    ("step-wind", "x"): 1.65, ("step-wind", "y"): 1.68, ("step-wind", "z"): 2.15,
+}  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["step", "step-mass120", "step-wind"])
+def test_plus_meets_the_goals(runs, scenario):
+    res = runs[("smc-nn-plus", scenario)]
+    assert res.status == "ok"
+    for axis in "xyz":
+        m = res.metrics.axes[axis]
+        assert m.reach_s is not None and m.reach_s <= REACH_MAX[(scenario, axis)]
+        assert m.overshoot_pct <= 1.0  # goal: <= 1 %
+        assert m.sse_m <= 0.005  # goal: <= 0.005 m
+
+
+@pytest.mark.slow
+def test_plus_chatters_no_more_than_thesis_smc_nn_on_step(runs):
+    plus = runs[("smc-nn-plus", "step")].metrics.chattering
+    thesis = runs[("smc-nn", "step")].metrics.chattering
+    for k in ("U2", "U3", "U4"):
+        assert plus[k] <= thesis[k]
+
+
+@pytest.mark.slow
+def test_plus_has_the_best_gust_recovery(runs):
+    from sitl_plant.sweep import gust_recovery
+
+    rec = {}
+    for (name, sc), res in runs.items():
+        if sc != "step-gust":
+            continue
+        log = res.log
+        start = 10.0  # config/scenarios/step-gust.yaml: gust at t = 10 s for 1 s
+        rec[name] = gust_recovery(log.t_s, log.pos_enu_m, log.ref_pos_enu_m, start)
+    plus = rec.pop("smc-nn-plus")
+    assert plus.recover_s is not None and plus.peak_m < 0.09  # tuned: 0.069 m
+    for name, other in rec.items():
+        assert plus.peak_m < other.peak_m, name
+        assert plus.iae_m_s < other.iae_m_s, name
