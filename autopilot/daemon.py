@@ -256,7 +256,11 @@ class Daemon:
         acted = False
         if self.stream is not O.Stream.OFF and self.trigger.should_act(self.tel, now, new_att):
             acted = self._control_step(now)
-        if not acted and self.stream is not O.Stream.OFF and now - self.last_send_mono >= self.fallback_s:
+        if (
+            not acted
+            and self.stream is not O.Stream.OFF
+            and now - self.last_send_mono >= self.fallback_s
+        ):
             self._resend(now)
         if now - self.last_hb_mono >= 1.0:
             self.link.send(self.codec.heartbeat())
@@ -285,13 +289,19 @@ class Daemon:
             if (rec.sysid, rec.compid) != (self.cfg.own_sysid, C.OFFBOARD_COMPONENT_ID) and (
                 rec.target_system in (0, self.cfg.sysid)
             ):
-                self._conflict(now, f"{rec.msg_type} from system {rec.sysid} component {rec.compid}")
+                self._conflict(
+                    now, f"{rec.msg_type} from system {rec.sysid} component {rec.compid}"
+                )
             return False
         if isinstance(rec, C.Heartbeat):
-            if rec.mav_type == C.MAV_TYPE_ONBOARD_CONTROLLER and rec.sysid == self.cfg.own_sysid and (
-                rec.compid == C.OFFBOARD_COMPONENT_ID
+            if (
+                rec.mav_type == C.MAV_TYPE_ONBOARD_CONTROLLER
+                and rec.sysid == self.cfg.own_sysid
+                and (rec.compid == C.OFFBOARD_COMPONENT_ID)
             ):
-                self._conflict(now, f"another onboard controller uses our ids {rec.sysid}/{rec.compid}")
+                self._conflict(
+                    now, f"another onboard controller uses our ids {rec.sysid}/{rec.compid}"
+                )
                 return False
             if rec.compid == 1 or rec.autopilot != C.MAV_AUTOPILOT_INVALID:
                 prev_mode = self.sm.mode
@@ -331,7 +341,17 @@ class Daemon:
         return False
 
     def _on_param(self, p: C.ParamValue) -> None:
-        if p.name == "MPC_THR_HOVER" and self.cfg.hover_thrust_norm is None and self.cfg.use_vehicle_hover:
+        if p.name == "COM_OF_LOSS_T" and p.value < self.cfg.stale_abort_s:
+            self._event(
+                f"COM_OF_LOSS_T is {p.value:.2f} s, shorter than our "
+                f"{self.cfg.stale_abort_s:.2f} s "
+                "telemetry-loss failsafe: PX4's offboard-loss action (COM_OBL_RC_ACT) may act first"
+            )
+        if (
+            p.name == "MPC_THR_HOVER"
+            and self.cfg.hover_thrust_norm is None
+            and self.cfg.use_vehicle_hover
+        ):
             if self.sm.phase in (O.Phase.CONNECT, O.Phase.HANDSHAKE):
                 try:
                     self.thrust = make_thrust_map(self.quad.airframe, p.value, "MPC_THR_HOVER")
@@ -359,7 +379,11 @@ class Daemon:
         if state is None:
             return False
         t_ms = int(round(state.t_s * 1000.0))
-        if self.stream is O.Stream.MISSION and self.mission_t0 is not None and not self.stale_holding:
+        if (
+            self.stream is O.Stream.MISSION
+            and self.mission_t0 is not None
+            and not self.stale_holding
+        ):
             sp = self._mission_setpoint(state, t_ms)
         elif self.stream is O.Stream.IDLE:
             sp = C.level_setpoint(t_ms, state.euler_rad[2], self.cfg.idle_thrust_norm)
@@ -409,7 +433,7 @@ class Daemon:
         self.link.send(self.codec.set_attitude_target(sp))
         self.last_sp = sp
         self.last_send_mono = now
-        self.send_times_s.append(now)
+        self.send_times_s.append(self.mono())
         self._do(self.sm.handle(O.SetpointSent(now, self.tel.t_boot_s)))
 
     def _resend(self, now: float) -> None:
@@ -422,7 +446,11 @@ class Daemon:
             u = self.thrust.hover_thrust_norm
             sp = C.level_setpoint(int(round(self.tel.t_boot_s * 1000.0)), yaw, u)
         elif self.stream is O.Stream.IDLE or self.last_sp is None:
-            sp = C.level_setpoint(int(round(self.tel.t_boot_s * 1000.0)), state.euler_rad[2], self.cfg.idle_thrust_norm)
+            sp = C.level_setpoint(
+                int(round(self.tel.t_boot_s * 1000.0)),
+                state.euler_rad[2],
+                self.cfg.idle_thrust_norm,
+            )
         else:
             sp = self.last_sp
         self._send_setpoint(sp, now)
@@ -527,11 +555,21 @@ class Daemon:
             if u > self.cfg.fence_max_alt_m + m:
                 why = f"altitude {u:.2f} m above {self.cfg.fence_max_alt_m:g} m"
             elif math.hypot(e, n) > self.cfg.fence_radius_m + m:
-                why = f"{math.hypot(e, n):.2f} m from the start, fence radius {self.cfg.fence_radius_m:g} m"
+                why = (
+                    f"{math.hypot(e, n):.2f} m from the start, "
+                    f"fence radius {self.cfg.fence_radius_m:g} m"
+                )
         if why is not None:
             self._do(
                 self.sm.handle(
-                    O.Abort(self.mono(), f"geofence exit: {why}", "AUTO.LAND", O.ExitCode.GEOFENCE, O.Stream.HOLD, True)
+                    O.Abort(
+                        self.mono(),
+                        f"geofence exit: {why}",
+                        "AUTO.LAND",
+                        O.ExitCode.GEOFENCE,
+                        O.Stream.HOLD,
+                        True,
+                    )
                 )
             )
 
@@ -640,7 +678,10 @@ class Daemon:
         print(text, file=self.status_out, flush=True)
 
     def _status(self, now: float) -> None:
-        if now - self.last_status_mono < self.cfg.status_interval_s or self.sm.phase is not O.Phase.MISSION:
+        if (
+            now - self.last_status_mono < self.cfg.status_interval_s
+            or self.sm.phase is not O.Phase.MISSION
+        ):
             return
         self.last_status_mono = now
         st, r = self.tel.vehicle_state(), self._last_ref
@@ -653,8 +694,8 @@ class Daemon:
         u = self.last_sp.thrust_norm if self.last_sp else math.nan
         line = (
             f"{self.sm.mode:<9} {self.sm.phase.value:<8} t={st.t_s - self.mission_t0:6.2f}s "
-            f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) |err|={err:.3f}m thrust={u:.3f} alpha={alpha}"
-            + (" STALE-HOLD" if self.stale_holding else "")
+            f"pos=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f}) |err|={err:.3f}m "
+            f"thrust={u:.3f} alpha={alpha}" + (" STALE-HOLD" if self.stale_holding else "")
         )
         if self._status_tty:
             print("\r" + line, end="", file=self.status_out, flush=True)
@@ -701,7 +742,9 @@ class Daemon:
                 if isinstance(rec, C.Heartbeat) and rec.sysid == self.cfg.sysid and rec.compid == 1:
                     self.sm.vehicle = rec
         if self.sm.armed:
-            self._event("WARNING: vehicle still armed after refusal; it will auto-disarm (COM_DISARM_PRFLT)")
+            self._event(
+                "WARNING: vehicle still armed after refusal; it will auto-disarm (COM_DISARM_PRFLT)"
+            )
 
     def _wrap_up(self) -> FlightResult:
         assert self.finish is not None

@@ -69,9 +69,15 @@ class HeaderPeekStandIn:
         return []
 
     def feed(self, data: bytes) -> list[bytes]:
-        if len(data) < 18 or data[0] != 0xFD or (data[7] | data[8] << 8 | data[9] << 16) != 107:
+        # walk the MAVLink 2 frames of the datagram (header 10 + payload + CRC 2)
+        i, n = 0, len(data)
+        while i + 12 <= n and data[i] == 0xFD:
+            if (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) == 107:
+                break
+            i += 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        else:
             return []
-        t_us = struct.unpack_from("<Q", data, 10)[0]
+        t_us = struct.unpack_from("<Q", data, i + 10)[0]
         self._first = t_us if self._first is None else self._first
         if t_us - self._first < self._boot_us:
             return []

@@ -56,12 +56,13 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="hover duration")
     ap.add_argument("--no-gc", action="store_true", help="disable the cyclic GC during the flight")
     a = ap.parse_args()
+    from conftest import free_udp_port
+
     from autopilot.config import load_quad_config
     from autopilot.control.registry import make_controller
     from autopilot.daemon import Daemon, DaemonConfig
     from autopilot.link.transport import Transport
     from autopilot.mission import load_mission_text
-    from conftest import free_udp_port
 
     quad = load_quad_config()
     mission = load_mission_text(MISSION % {"hover": a.seconds}, "bench.yaml")
@@ -73,7 +74,16 @@ def main() -> int:
     link = Transport(cfg.url, 245, 191)
     import io
 
-    d = Daemon(cfg, quad, mission, make_controller("smc-nn", quad).position, link, "smc-nn", None, io.StringIO())
+    d = Daemon(
+        cfg,
+        quad,
+        mission,
+        make_controller("smc-nn", quad).position,
+        link,
+        "smc-nn",
+        None,
+        io.StringIO(),
+    )
     import gc
 
     if a.no_gc:
@@ -84,15 +94,19 @@ def main() -> int:
     rx_times, tel_times = q.get(timeout=30)
     vp.join(10)
     lat = [x * 1e3 for x in d.latencies_s]
+
     def jitter(times):
-        iv = [(b - a_) * 1e3 for a_, b in zip(times, times[1:])]
+        iv = [(b - a_) * 1e3 for a_, b in zip(times, times[1:], strict=False)]
         n = len(iv)
         iv = iv[n // 5 : -n // 10]  # mission phase only (skip pre-stream and hand-back)
         return statistics.mean(iv), [abs(x - 10.0) for x in iv]
 
     print(f"flight: exit {int(res.code)} {res.message}")
     print(f"setpoints computed: {len(lat)}, received by vehicle: {len(rx_times)}")
-    print(f"latency telemetry->setpoint [ms]: p50 {pct(lat, 0.5):.3f}  p99 {pct(lat, 0.99):.3f}  max {max(lat):.3f}")
+    print(
+        f"latency telemetry->setpoint [ms]: p50 {pct(lat, 0.5):.3f}  "
+        f"p99 {pct(lat, 0.99):.3f}  max {max(lat):.3f}"
+    )
     for name, times in (
         ("vehicle telemetry out (input)", tel_times),
         ("daemon setpoints sent", d.send_times_s),

@@ -54,10 +54,10 @@ class Sender:
         self.z_ned = 0.0
         self.vz_ned = 0.0
         self.last_answer_ms = -10
-        self.phase = "stream"
+        self.armable = False
+        self.armed = False
         self.n_rx = 0
         self.n_sp = 0
-        self.t_phase = 0
 
     def feed(self, data: bytes) -> None:
         for m in self.rx.parse_buffer(data) or []:
@@ -67,23 +67,27 @@ class Sender:
                 self.sim_ms = m.time_boot_ms
             elif t == "LOCAL_POSITION_NED":
                 self.z_ned, self.vz_ned = m.z, m.vz
+            elif t == "SYS_STATUS":
+                self.armable = bool(m.onboard_control_sensors_health & 0x10000000)
+            elif t == "HEARTBEAT":
+                self.armed = bool(m.base_mode & 128)
 
     def answers(self) -> list[bytes]:
-        """Messages due now (at most one setpoint per 10 ms of sim time)."""
-        if self.sim_ms - self.last_answer_ms < 10:
+        """Messages due now: one setpoint per new ATTITUDE frame (100 Hz of sim time)."""
+        if self.sim_ms <= self.last_answer_ms:
             return []
         self.last_answer_ms = self.sim_ms
         out = []
-        # altitude P-D to 3 m (thrust around hover)
-        u = self.hover + 0.08 * (-3.0 - self.z_ned) * -1.0 - 0.1 * self.vz_ned
+        # altitude P-D to 3 m (z, vz NED; thrust around hover)
+        u = self.hover + 0.05 * (self.z_ned + 3.0) + 0.08 * self.vz_ned
         u = min(0.9, max(0.1, u))
         sp = self.tx.set_attitude_target_encode(self.sim_ms, 1, 1, 0x07, [1, 0, 0, 0], 0, 0, 0, u)
         out.append(sp.pack(self.tx))
         self.n_sp += 1
-        if self.phase == "stream" and self.n_sp == 30:
+        # once streaming and armable: OFFBOARD + ARM (re-tried every 0.5 s until armed)
+        if self.n_sp >= 30 and self.armable and not self.armed and self.n_sp % 50 == 0:
             out.append(self.tx.command_long_encode(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0).pack(self.tx))
             out.append(self.tx.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(self.tx))
-            self.phase = "fly"
         if self.n_sp % 100 == 0:
             hb = self.tx.heartbeat_encode(18, 8, 0, 0, 0)
             out.append(hb.pack(self.tx))
@@ -102,13 +106,16 @@ def run_memory(duration_s: float, estimator: bool, sensors: str) -> dict:
     sens = SensorSuite(profile_by_name(sensors), SensorConfig(), np.random.default_rng(0))
     sender = Sender(quad.airframe.hover_throttle)
 
-    def hook(time_usec, state, cmd):
+    def peer(data: bytes) -> list[bytes]:
+        """The vehicle's HIL end, with the sender served in between (single thread)."""
+        out = vp.handle_hil(data)
         sender.feed(b"".join(vp.drain("offboard")))
         for b in sender.answers():
             sender.feed(b"".join(vp.handle_link("offboard", b)))
+        return out + vp.drain("hil")  # replies released by the sender's answer
 
-    plant = HilPlant(params, s0, sens, quad.airframe.motor, CallbackTransport(vp.handle_hil),
-                     RunnerConfig(speed=0.0, duration_s=duration_s), on_period=hook)  # fmt: skip
+    plant = HilPlant(params, s0, sens, quad.airframe.motor, CallbackTransport(peer),
+                     RunnerConfig(speed=0.0, duration_s=duration_s))  # fmt: skip
     t0 = time.perf_counter()
     plant.run()
     wall = time.perf_counter() - t0

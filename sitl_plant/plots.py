@@ -17,6 +17,8 @@ fig4_10_controls          4.10 U1..U4
 fig4_11_alpha             4.11 adapted alpha_x, alpha_y, alpha_z
 fig4_15_path_3d           4.15 3-D path (all runs) and the reference
 fig4_16_path_lateral      4.16 lateral (x-y) view
+attitude_reference        (ours) theta_d and its derivatives: filtered
+                          derivative (thesis) vs 2nd-order reference filter
 ========================  ===================================================
 
 Figures whose runs are missing are skipped. Times are shown from the step onset.
@@ -77,11 +79,34 @@ def _three_panel(t, data, ref, labels, unit, title):
     return fig
 
 
+def _reference_method_figure(runs: dict[str, SimResult]):
+    fig, axs = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
+    for label, r in runs.items():
+        t = _t(r)
+        lg = r.log
+        axs[0].plot(t, np.degrees(lg.att_ref_rad[:, 1]), lw=1.2, label=f"theta_d, {label}")
+        axs[1].plot(t, lg.att_ref_rate_rad_s[:, 1], lw=1.0, label=label)
+        axs[2].plot(t, lg.att_ref_acc_rad_s2[:, 1], lw=1.0, label=label)
+        axs[3].plot(t, np.degrees(lg.euler_rad[:, 1]), lw=1.2, label=f"theta, {label}")
+    for ax, unit in zip(
+        axs, ("[deg]", "theta_d' [rad/s]", "theta_d'' [rad/s^2]", "[deg]"), strict=True
+    ):
+        ax.set_ylabel(unit)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right")
+    axs[2].set_yscale("symlog", linthresh=1.0)
+    axs[0].set_title(f"{next(iter(runs.values())).scenario}: attitude reference and derivatives")
+    axs[-1].set_xlabel("time from onset [s]")
+    axs[-1].set_xlim(-0.5, 6.0)
+    return fig
+
+
 def write_thesis_figures(
     runs: dict[str, SimResult],
     out_dir: str | Path,
     main: str | None = None,
     activation_runs: dict[str, SimResult] | None = None,
+    reference_runs: dict[str, SimResult] | None = None,
 ) -> list[Path]:
     """Write the figures; return the PNG paths written.
 
@@ -96,6 +121,8 @@ def write_thesis_figures(
         first run).
     activation_runs : dict[str, SimResult] | None
         SMC-NN runs by activation ("tanh", "sigmoid") for Figs 4.2-4.3.
+    reference_runs : dict[str, SimResult] | None
+        SMC-NN runs by attitude-reference method ("filtered", "second_order").
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -187,4 +214,6 @@ def write_thesis_figures(
     ax.legend()
     ax.set_title(f"{scen}: lateral view (Fig. 4.16)")
     _save(fig, out, "fig4_16_path_lateral", written)
+    if reference_runs:
+        _save(_reference_method_figure(reference_runs), out, "attitude_reference", written)
     return written

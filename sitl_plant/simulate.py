@@ -3,7 +3,8 @@
     environment -> plant -> state -> reference -> controller -> allocation -> plant
 
 The plant steps at ``plant_dt_s`` (1 ms); the controller runs every
-``round(1 / (control_rate_hz * plant_dt_s))`` plant steps and its rotor command is held in
+``round(1 / (control_rate_hz * plant_dt_s))`` plant steps (the control period is rounded to
+a whole number of plant steps: 300 Hz runs at 333 Hz) and its rotor command is held in
 between (zero-order hold). The simulation starts ``lead_s`` before the mission's step
 (or path) onset, hovering at the point the mission holds just before it, so the first
 ``lead_s`` seconds are the "position held just before" of the metrics.
@@ -22,9 +23,8 @@ measure it around :func:`simulate`. It ends with an explicit :attr:`SimResult.st
 
 from __future__ import annotations
 
-import gc
 import math
-from contextlib import contextmanager
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +67,8 @@ class SimLog:
         psi_d [rad].
     att_ref_rad : ndarray (N, 3)
         Attitude reference sent to the attitude loop (phi_d, theta_d, psi_d) [rad].
+    att_ref_rate_rad_s, att_ref_acc_rad_s2 : ndarray (N, 3)
+        Its first and second derivatives [rad/s], [rad/s^2] (feed-forward of eq. 3.10-3.12).
     thrust_n : ndarray (N,)
         U1 [N] commanded.
     torque_flu_n_m : ndarray (N, 3)
@@ -91,6 +93,8 @@ class SimLog:
     ref_vel_enu_m_s: np.ndarray
     ref_yaw_rad: np.ndarray
     att_ref_rad: np.ndarray
+    att_ref_rate_rad_s: np.ndarray
+    att_ref_acc_rad_s2: np.ndarray
     thrust_n: np.ndarray
     torque_flu_n_m: np.ndarray
     omega_cmd_rpm: np.ndarray
@@ -184,36 +188,35 @@ def simulate(
     disturbance_at = environment.disturbance_at
     to_vehicle_state = dynamics.to_vehicle_state
     isfinite = math.isfinite
-    log = _LogBuffers()
+    log = _LogBuffers(n_steps // (ratio * log_every) + 1)
     rotor: RotorCommand | None = None  # set on the first step (k = 0 is a control step)
     k_end = n_steps
     status, message = "ok", f"ran {scenario.duration_s:g} s"
 
     # ---------------------------------------------------------------- the loop
-    with _gc_paused():  # the loop keeps no cycles alive; a GC pass only costs time
-        for k in range(n_steps):
-            t = k * dt
-            if k % ratio == 0:
-                vs = to_vehicle_state(state)  # ideal sensors: the true state
-                ref = sample(t_mission0 + t)
-                out = update(t, vs, ref)
-                if not (out.attitude.valid and out.torque.valid):
-                    status, message = "invalid_command", f"controller output invalid at t={t:.3f} s"
-                    k_end = k
-                    break
-                rotor = allocate(out.torque)
-                if (k // ratio) % log_every == 0:
-                    log.add(t, vs, ref, out, rotor, state.omega_rpm)
-                px, py, pz = vs.pos_enu_m
-                rx, ry, rz = ref.pos_enu_m
-                err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
-                qw, qx, qy, qz = vs.q_flu_to_enu
-                if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
-                    status = "diverged"
-                    message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
-                    k_end = k
-                    break
-            state = plant_step(params, state, rotor, dt, disturbance_at(t))
+    for k in range(n_steps):
+        t = k * dt
+        if k % ratio == 0:
+            vs = to_vehicle_state(state)  # ideal sensors: the true state
+            ref = sample(t_mission0 + t)
+            out = update(t, vs, ref)
+            if not (out.attitude.valid and out.torque.valid):
+                status, message = "invalid_command", f"controller output invalid at t={t:.3f} s"
+                k_end = k
+                break
+            rotor = allocate(out.torque)
+            if (k // ratio) % log_every == 0:
+                log.add(t, vs, ref, out, rotor, state.omega_rpm)
+            px, py, pz = vs.pos_enu_m
+            rx, ry, rz = ref.pos_enu_m
+            err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
+            qw, qx, qy, qz = vs.q_flu_to_enu
+            if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+                status = "diverged"
+                message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                k_end = k
+                break
+        state = plant_step(params, state, rotor, dt, disturbance_at(t))
     sim_time = k_end * dt
 
     # ---------------------------------------------------------------- results
@@ -236,23 +239,6 @@ def simulate(
     )
 
 
-@contextmanager
-def _gc_paused():
-    """Pause the cyclic garbage collector (if enabled) for the loop, then restore it.
-
-    The loop allocates many short-lived records and keeps none of them, so reference
-    counting frees everything; the generational passes would only re-scan the heap
-    (about 20 % of the loop's time). Results are unaffected.
-    """
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-
-
 def _onset_item_end(mission_ref: MissionReference, t_onset_s: float) -> float:
     """Mission time [s] at which the item that starts at the onset (step/path) ends."""
     segs = mission_ref.segments
@@ -260,98 +246,124 @@ def _onset_item_end(mission_ref: MissionReference, t_onset_s: float) -> float:
     return max(s.t1_s for s in segs if s.item_index == item)
 
 
-class _LogBuffers:
-    """Flat float lists filled in the loop (no per-sample objects kept alive: cheap for
-    the allocator and the garbage collector), turned into numpy arrays at the end.
-    (``list.extend`` of a 3-tuple costs a quarter of ``array('d').extend``.)"""
+#: Column layout of one log row (before the controller's internals): name -> width.
+_COLUMNS: tuple[tuple[str, int], ...] = (
+    ("t", 1),
+    ("pos", 3),
+    ("vel", 3),
+    ("acc", 3),
+    ("euler", 3),
+    ("rate", 3),
+    ("rpos", 3),
+    ("rvel", 3),
+    ("att", 3),
+    ("att_rate", 3),
+    ("att_acc", 3),
+    ("torque", 3),
+    ("q", 4),
+    ("cmd", 4),
+    ("omega", 4),
+    ("ryaw", 1),
+    ("thrust", 1),
+    ("sat", 1),
+)
 
-    def __init__(self) -> None:
+
+class _LogBuffers:
+    """A preallocated buffer of packed doubles, one row per logged control sample.
+
+    Each row is written by one ``struct.pack_into`` call, so no Python float outlives the
+    loop iteration that made it: the allocator keeps recycling the same (cached) memory
+    (keeping every sample's floats alive in lists made the loop about a third slower).
+    The rows are viewed as numpy arrays at the end.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
         self.n = 0
-        self.t: list[float] = []
-        self.v3: dict[str, list[float]] = {
-            k: [] for k in ("pos", "vel", "acc", "euler", "rate", "rpos", "rvel", "att", "torque")
-        }
-        self.v4: dict[str, list[float]] = {k: [] for k in ("q", "cmd", "omega")}
-        self.s: dict[str, list[float]] = {k: [] for k in ("ryaw", "thrust", "sat")}
-        self.internal_names: tuple[str, ...] | None = None
-        self.internals: list[float] = []
-        # bound append/extend methods, unpacked once per sample in add() (hot loop)
-        v3, v4, sc = self.v3, self.v4, self.s
-        self._sinks = (
-            self.t.append,
-            *(v3[k].extend for k in ("pos", "vel", "acc", "euler", "rate", "rpos", "rvel")),
-            v3["att"].extend,
-            v3["torque"].extend,
-            *(v4[k].extend for k in ("q", "cmd", "omega")),
-            *(sc[k].append for k in ("ryaw", "thrust", "sat")),
-        )
+        self.internal_names: tuple[str, ...] = ()
+        self._pack = None
+        self._row = 0
+        self._buf = bytearray()
+
+    def _start(self, internals: dict[str, float]) -> None:
+        self.internal_names = tuple(internals)
+        width = sum(w for _, w in _COLUMNS) + len(self.internal_names)
+        st = struct.Struct("<" + "d" * width)
+        self._pack = st.pack_into
+        self._row = st.size
+        self._buf = bytearray(st.size * self.capacity)
 
     def add(self, t_s, vs, ref, out, rotor, omega) -> None:
         """Append one control sample (state, reference, controller output, rotors)."""
-        (t, pos, vel, acc, eul, rate, rpos, rvel, att, tor, q, cmd, om, ryaw, thr, sat) = (
-            self._sinks
+        internals = out.internals
+        if self._pack is None:
+            self._start(internals)
+        if self.n >= self.capacity:
+            return
+        names = self.internal_names
+        if len(internals) == len(names):
+            extra = internals.values()
+        else:  # a controller changed its internals' keys: keep the rows rectangular
+            extra = [internals.get(k, math.nan) for k in names]
+        torque = out.torque
+        att = out.attitude
+        self._pack(
+            self._buf,
+            self.n * self._row,
+            t_s,
+            *vs.pos_enu_m,
+            *vs.vel_enu_m_s,
+            *vs.acc_enu_m_s2,
+            *vs.euler_rad,
+            *vs.rate_flu_rad_s,
+            *ref.pos_enu_m,
+            *ref.vel_enu_m_s,
+            *att.euler_rad,
+            *att.euler_rate_rad_s,
+            *att.euler_acc_rad_s2,
+            *torque.torque_flu_n_m,
+            *vs.q_flu_to_enu,
+            *rotor.omega_rpm,
+            *omega,
+            ref.yaw_rad,
+            torque.thrust_n,
+            1.0 if rotor.saturated else 0.0,
+            *extra,
         )
         self.n += 1
-        t(t_s)
-        pos(vs.pos_enu_m)
-        vel(vs.vel_enu_m_s)
-        acc(vs.acc_enu_m_s2)
-        eul(vs.euler_rad)
-        rate(vs.rate_flu_rad_s)
-        rpos(ref.pos_enu_m)
-        rvel(ref.vel_enu_m_s)
-        torque = out.torque
-        att(out.attitude.euler_rad)
-        tor(torque.torque_flu_n_m)
-        q(vs.q_flu_to_enu)
-        cmd(rotor.omega_rpm)
-        om(omega)
-        ryaw(ref.yaw_rad)
-        thr(torque.thrust_n)
-        sat(rotor.saturated)
-        internals = out.internals
-        if self.internal_names is None:
-            self.internal_names = tuple(internals)
-        if len(internals) == len(self.internal_names):
-            self.internals.extend(internals.values())
-        else:  # a controller changed its internals' keys: keep the log rectangular
-            self.internals.extend(internals.get(k, math.nan) for k in self.internal_names)
 
     def to_log(self) -> SimLog:
         n = self.n
-
-        def a1(buf: list[float]) -> np.ndarray:
-            return np.fromiter(buf, dtype=float, count=len(buf))
-
-        def a3(key: str) -> np.ndarray:
-            return a1(self.v3[key]).reshape(n, 3)
-
-        def a4(key: str) -> np.ndarray:
-            return a1(self.v4[key]).reshape(n, 4)
-
-        names = self.internal_names or ()
-        block = a1(self.internals).reshape(n, len(names))
-        vel = a3("vel")
-        q = a4("q")
+        width = sum(w for _, w in _COLUMNS) + len(self.internal_names)
+        rows = np.frombuffer(self._buf, dtype="<f8", count=n * width).reshape(n, width)
+        cols: dict[str, np.ndarray] = {}
+        i = 0
+        for name, w in _COLUMNS:
+            cols[name] = rows[:, i].copy() if w == 1 else rows[:, i : i + w].copy()
+            i += w
+        internals = {k: rows[:, i + j].copy() for j, k in enumerate(self.internal_names)}
         return SimLog(
-            t_s=a1(self.t),
-            pos_enu_m=a3("pos"),
-            vel_enu_m_s=vel,
-            acc_enu_m_s2=a3("acc"),
-            q_flu_to_enu=q,
-            vel_flu_m_s=_rotate_inverse(q, vel),
-            euler_rad=a3("euler"),
-            rate_flu_rad_s=a3("rate"),
-            ref_pos_enu_m=a3("rpos"),
-            ref_vel_enu_m_s=a3("rvel"),
-            ref_yaw_rad=a1(self.s["ryaw"]),
-            att_ref_rad=a3("att"),
-            thrust_n=a1(self.s["thrust"]),
-            torque_flu_n_m=a3("torque"),
-            omega_cmd_rpm=a4("cmd"),
-            omega_rpm=a4("omega"),
-            saturated=a1(self.s["sat"]) > 0.5,
-            internals={k: block[:, i].copy() for i, k in enumerate(names)},
+            t_s=cols["t"],
+            pos_enu_m=cols["pos"],
+            vel_enu_m_s=cols["vel"],
+            acc_enu_m_s2=cols["acc"],
+            q_flu_to_enu=cols["q"],
+            vel_flu_m_s=_rotate_inverse(cols["q"], cols["vel"]),
+            euler_rad=cols["euler"],
+            rate_flu_rad_s=cols["rate"],
+            ref_pos_enu_m=cols["rpos"],
+            ref_vel_enu_m_s=cols["rvel"],
+            ref_yaw_rad=cols["ryaw"],
+            att_ref_rad=cols["att"],
+            att_ref_rate_rad_s=cols["att_rate"],
+            att_ref_acc_rad_s2=cols["att_acc"],
+            thrust_n=cols["thrust"],
+            torque_flu_n_m=cols["torque"],
+            omega_cmd_rpm=cols["cmd"],
+            omega_rpm=cols["omega"],
+            saturated=cols["sat"] > 0.5,
+            internals=internals,
         )
 
 

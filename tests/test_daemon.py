@@ -15,6 +15,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from conftest import CONFIG, free_udp_port
+from test_daemon_fakevehicle import FakeVehicle
 
 from autopilot.config import load_quad_config
 from autopilot.control.base import Cascade
@@ -23,8 +25,6 @@ from autopilot.link.offboard import ExitCode, HandoverConfig
 from autopilot.link.transport import Transport
 from autopilot.mission import load_mission_text
 from autopilot.types import AttitudeCommand, Reference, VehicleState
-from conftest import CONFIG, free_udp_port
-from test_daemon_fakevehicle import FakeVehicle
 
 pytestmark = pytest.mark.e2e
 
@@ -52,13 +52,17 @@ class PdPosition:
     def update(self, t_s: float, state: VehicleState, ref: Reference) -> AttitudeCommand:
         self.n += 1
         a = [
-            ref.acc_enu_m_s2[i] + 4.0 * (ref.pos_enu_m[i] - state.pos_enu_m[i]) + 3.0 * (ref.vel_enu_m_s[i] - state.vel_enu_m_s[i])
+            ref.acc_enu_m_s2[i]
+            + 4.0 * (ref.pos_enu_m[i] - state.pos_enu_m[i])
+            + 3.0 * (ref.vel_enu_m_s[i] - state.vel_enu_m_s[i])
             for i in range(3)
         ]
         ax, ay, az = a[0], a[1], a[2] + self.g
         u1 = self.m * math.sqrt(ax * ax + ay * ay + az * az)
         psi = ref.yaw_rad
-        phi = math.asin(max(-1.0, min(1.0, self.m * (ax * math.sin(psi) - ay * math.cos(psi)) / u1)))
+        phi = math.asin(
+            max(-1.0, min(1.0, self.m * (ax * math.sin(psi) - ay * math.cos(psi)) / u1))
+        )
         theta = math.atan2(ax * math.cos(psi) + ay * math.sin(psi), az)
         return AttitudeCommand(u1, (phi, theta, psi))
 
@@ -84,14 +88,19 @@ def fly(
     mission = load_mission_text(mission_text, "test.yaml")
     port = free_udp_port()
     ho = replace(HandoverConfig(), heartbeat_timeout_s=2.0, **(handover or {}))
-    dcfg = replace(DaemonConfig(url=f"udpin:127.0.0.1:{port}", status_interval_s=5.0), handover=ho, **(cfg or {}))
+    dcfg = replace(
+        DaemonConfig(url=f"udpin:127.0.0.1:{port}", status_interval_s=5.0),
+        handover=ho,
+        **(cfg or {}),
+    )
     log_dir = tmp_path / "log" if tmp_path is not None else None
     tlog = None
     if log_dir is not None:
         log_dir.mkdir(parents=True)
         tlog = log_dir / "flight.tlog"
     link = Transport(dcfg.url, dcfg.own_sysid, 191, tlog_path=tlog, signing_key=signing_key)
-    v = FakeVehicle(port, **(vehicle or {}))
+    # lockstep by default: the flight runs as fast as both sides compute
+    v = FakeVehicle(port, **{"lockstep": True, **(vehicle or {})})
     pos = position or PdPosition(quad)
     d = Daemon(dcfg, quad, mission, pos, link, "test-pd", log_dir)
     v.start()
@@ -111,7 +120,7 @@ def fly(
 
 @pytest.mark.timeout(60)
 def test_full_flight_lands_and_disarms(tmp_path):
-    """GIVEN a PX4-like vehicle WHEN the daemon flies a hop THEN it takes off, lands, disarms, exits 0."""
+    """GIVEN a PX4-like vehicle WHEN the daemon flies a hop THEN it lands, disarms, exits 0."""
     res, vlog, v = fly(tmp_path)
     assert res.code == ExitCode.OK, res.message
     assert 0.8 < vlog.max_alt_m < 1.3
@@ -152,7 +161,7 @@ def test_full_flight_lands_and_disarms(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_lockstep_vehicle_answers_every_frame_with_its_time():
-    """GIVEN a lockstep vehicle WHEN flying THEN each setpoint echoes the frame time and it runs faster than real time."""
+    """GIVEN a lockstep vehicle THEN setpoints echo the frame time; faster than real time."""
     res, vlog, v = fly(vehicle={"lockstep": True})
     assert res.code == ExitCode.OK, res.message
     assert res.summary["link"]["frame_synced"] is True
@@ -165,7 +174,7 @@ def test_lockstep_vehicle_answers_every_frame_with_its_time():
 @pytest.mark.timeout(60)
 def test_px4_like_unsynchronised_telemetry_flies():
     """GIVEN attitude and position at unrelated times (real PX4) THEN the daemon still flies."""
-    res, vlog, v = fly(vehicle={"synced": False})
+    res, vlog, v = fly(vehicle={"synced": False, "lockstep": False, "speed": 2.0})
     assert res.code == ExitCode.OK, res.message
     assert res.summary["link"]["frame_synced"] is False
     assert 0.8 < vlog.max_alt_m < 1.3
@@ -227,15 +236,17 @@ def test_not_px4_is_refused():
 
 @pytest.mark.timeout(30)
 def test_no_command_ack_is_bounded():
-    res, vlog, v = fly(vehicle={"ack": False}, handover={"ack_timeout_s": 0.3, "handshake_timeout_s": 0.5})
+    res, vlog, v = fly(
+        vehicle={"ack": False}, handover={"ack_timeout_s": 0.3, "handshake_timeout_s": 0.5}
+    )
     assert res.code == ExitCode.OFFBOARD_REFUSED
     assert "no COMMAND_ACK after 3 attempts" in res.message
 
 
 @pytest.mark.timeout(60)
 def test_lost_acks_do_not_abort_a_visible_handover():
-    """GIVEN a vehicle whose COMMAND_ACKs are lost THEN heartbeats confirm OFFBOARD/arm and it flies."""
-    res, vlog, v = fly(vehicle={"lose_acks": True, "lockstep": True})
+    """GIVEN lost COMMAND_ACKs THEN heartbeats confirm OFFBOARD / arm and it flies."""
+    res, vlog, v = fly(vehicle={"lose_acks": True})
     assert res.code == ExitCode.OK, res.message
     assert "heartbeat confirms" in " ".join(res.summary["events"])
 
@@ -249,7 +260,7 @@ def test_already_armed_vehicle_is_refused():
 
 @pytest.mark.timeout(60)
 def test_signed_link_flies_and_unsigned_peer_is_ignored():
-    """GIVEN --signing-key on both sides THEN the flight works; an unsigned vehicle is never heard."""
+    """GIVEN --signing-key on both sides THEN it flies; an unsigned vehicle is never heard."""
     key = bytes(range(32))
     res, vlog, v = fly(vehicle={"signing_key": key}, signing_key=key)
     assert res.code == ExitCode.OK, res.message
@@ -264,7 +275,14 @@ def test_smc_nn_position_loop_plugs_in(quad_config):
 
     c = make_controller("smc-nn", quad_config)
     assert isinstance(c, Cascade)
-    st = VehicleState(0.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    st = VehicleState(
+        0.0,
+        (0.0, 0.0, 2.0),
+        (0.0, 0.0, 0.0),
+        (1.0, 0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+    )
     cmd = c.position.update(0.0, st, Reference(0.0, (0.0, 0.0, 2.0)))
     assert cmd.valid and cmd.thrust_n == pytest.approx(quad_config.airframe.weight_n, rel=1e-6)
     assert "alpha_x" in c.position.internals()

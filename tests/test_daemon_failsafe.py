@@ -17,13 +17,13 @@ import threading
 import time
 
 import pytest
+from conftest import REPO, free_udp_port
+from test_daemon import PdPosition, fly
+from test_daemon_fakevehicle import FakeVehicle
 
 from autopilot import frames
 from autopilot.link.offboard import ExitCode
 from autopilot.types import AttitudeCommand
-from conftest import REPO, free_udp_port
-from test_daemon import PdPosition, fly
-from test_daemon_fakevehicle import FakeVehicle
 
 pytestmark = pytest.mark.e2e
 
@@ -35,7 +35,7 @@ defaults: {climb_speed_m_s: 1.0, land_speed_m_s: 0.5}
 geofence: {max_altitude_m: 10.0, radius_m: 20.0}
 items:
   - takeoff: {altitude_m: 1.5}
-  - hover: {duration_s: 6.0}
+  - hover: {duration_s: 4.0}
   - land
 """
 
@@ -55,7 +55,7 @@ def in_mission(d) -> bool:
 
 @pytest.mark.timeout(60)
 def test_stale_telemetry_holds_level_at_hover_then_resumes():
-    """GIVEN telemetry silent for 0.6 s in flight THEN level hover setpoints, then the mission resumes."""
+    """GIVEN telemetry silent for 0.6 s THEN level hover setpoints, then the mission resumes."""
     marks = {}
 
     def during(d, v):
@@ -66,7 +66,9 @@ def test_stale_telemetry_holds_level_at_hover_then_resumes():
         v.cut_telemetry = False
         marks["restore"] = time.monotonic()
 
-    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
+    res, vlog, v = fly(
+        mission_text=HOVER_MISSION, during=during, vehicle={"lockstep": False, "speed": 2.0}
+    )
     assert res.code == ExitCode.OK, res.message
     events = " ".join(res.summary["events"])
     assert "holding level at hover thrust" in events and "resuming the mission" in events
@@ -126,21 +128,27 @@ def test_link_loss_mid_flight_via_udp_proxy(mode):
     stops commanding, and the vehicle ends in that mode (still armed only if loitering)."""
     from dataclasses import replace
 
+    from conftest import CONFIG
+
     from autopilot.config import load_quad_config
     from autopilot.daemon import Daemon, DaemonConfig
     from autopilot.link.offboard import HandoverConfig
     from autopilot.link.transport import Transport
     from autopilot.mission import load_mission_text
-    from conftest import CONFIG
 
     quad = load_quad_config(CONFIG / "quad_thesis.yaml")
     mission = load_mission_text(HOVER_MISSION, "t.yaml")
     port = free_udp_port()
     proxy = UdpProxy(port)
     cfg = DaemonConfig(url=f"udpin:127.0.0.1:{port}", link_loss_mode=mode, status_interval_s=5.0)
-    cfg = replace(cfg, handover=replace(HandoverConfig(), heartbeat_timeout_s=3.0))
+    cfg = replace(
+        cfg,
+        handover=replace(
+            HandoverConfig(), heartbeat_timeout_s=3.0, ack_timeout_s=0.5, max_attempts=2
+        ),
+    )
     link = Transport(cfg.url, 245, 191)
-    v = FakeVehicle(proxy.port)
+    v = FakeVehicle(proxy.port, speed=2.0)
     d = Daemon(cfg, quad, mission, PdPosition(quad), link, "pd")
     marks = {}
 
@@ -192,15 +200,18 @@ def test_invalid_setpoints_are_never_sent():
     assert res.code == ExitCode.OK, res.message
     assert vlog.bad_setpoints == 0
     assert vlog.max_sp_tilt_rad <= math.radians(12.0) * math.sqrt(2) + 1e-6
-    assert all(0.0 <= m.thrust <= 1.0 and all(math.isfinite(x) for x in m.q) for _, m in vlog.setpoints)
+    assert all(
+        0.0 <= m.thrust <= 1.0 and all(math.isfinite(x) for x in m.q) for _, m in vlog.setpoints
+    )
     assert res.summary["link"]["interventions"] >= 3
     events = " ".join(res.summary["events"])
     assert "invalid_command_replaced_by_level_hover" in events and "tilt_clamped" in events
 
 
 def _quad():
-    from autopilot.config import load_quad_config
     from conftest import CONFIG
+
+    from autopilot.config import load_quad_config
 
     return load_quad_config(CONFIG / "quad_thesis.yaml")
 
@@ -220,7 +231,7 @@ items:
 
 @pytest.mark.timeout(60)
 def test_geofence_exit_lands():
-    """GIVEN a wind the vehicle cannot hold against THEN leaving the fence hands over to AUTO.LAND."""
+    """GIVEN a wind too strong to hold THEN leaving the fence hands over to AUTO.LAND."""
     res, vlog, v = fly(mission_text=FENCE_MISSION, vehicle={"wind_acc_ned": (0.0, 4.0, 0.0)})
     assert res.code == ExitCode.GEOFENCE, res.message
     assert "geofence exit" in res.message
@@ -252,14 +263,26 @@ def test_sigterm_below_half_a_metre_lands():
 
 @pytest.mark.timeout(60)
 def test_real_sigterm_to_the_cli_hands_back_before_exit(tmp_path):
-    """GIVEN `autopilot fly` in flight WHEN it gets SIGTERM THEN it requests LOITER/LAND and exits 143."""
+    """GIVEN `autopilot fly` in flight WHEN SIGTERM THEN it requests LOITER/LAND, exits 143."""
     mission = tmp_path / "m.yaml"
     mission.write_text(HOVER_MISSION)
     port = free_udp_port()
-    v = FakeVehicle(port).start()
+    v = FakeVehicle(port, speed=2.0).start()
     env = dict(os.environ)
-    cmd = [sys.executable, "-m", "autopilot.cli", "fly", str(mission), "--connect", f"udpin:127.0.0.1:{port}", "--controller", "pid"]
-    p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "autopilot.cli",
+        "fly",
+        str(mission),
+        "--connect",
+        f"udpin:127.0.0.1:{port}",
+        "--controller",
+        "pid",
+    ]
+    p = subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         assert wait_until(lambda: v.armed and v.altitude_m > 0.7, 25.0)
         p.send_signal(signal.SIGTERM)

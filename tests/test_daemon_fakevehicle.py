@@ -21,13 +21,13 @@ import time
 from dataclasses import dataclass, field
 
 import pytest
+from conftest import CONFIG, free_udp_port
+from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import frames
 from autopilot.config import load_quad_config
 from autopilot.link import codec as C
 from autopilot.thrust import make_thrust_map
-from conftest import CONFIG, free_udp_port
-from pymavlink.dialects.v20 import common as mavlink2
 
 ONBOARD_MODES = {"OFFBOARD"}
 
@@ -179,11 +179,19 @@ class FakeVehicle:
             return
         main, sub = C.PX4_MODES[self.mode]
         base = 1 | (128 if self.armed else 0) | (8 if self.mode != "MANUAL" else 0)
-        self._send(mavlink2.MAVLink_heartbeat_message(2, self.autopilot, base, (main << 16) | (sub << 24), 4 if self.armed else 3, 3))
+        self._send(
+            mavlink2.MAVLink_heartbeat_message(
+                2, self.autopilot, base, (main << 16) | (sub << 24), 4 if self.armed else 3, 3
+            )
+        )
 
     def _ack(self, cmd: int, result: int, msg) -> None:
         if self.ack and not self.lose_acks:
-            self._send(mavlink2.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+            self._send(
+                mavlink2.MAVLink_command_ack_message(
+                    cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
 
     def _on_msg(self, msg) -> None:
         t = msg.get_type()
@@ -191,12 +199,19 @@ class FakeVehicle:
             self.log.setpoints.append((time.monotonic(), msg))
             self.log.setpoint_from.add((msg.get_srcSystem(), msg.get_srcComponent()))
             vals = list(msg.q) + [msg.thrust]
-            if not all(math.isfinite(v) for v in vals) or not 0.0 <= msg.thrust <= 1.0 or msg.type_mask in (0,) or msg.type_mask & 64:
+            if (
+                not all(math.isfinite(v) for v in vals)
+                or not 0.0 <= msg.thrust <= 1.0
+                or msg.type_mask in (0,)
+                or msg.type_mask & 64
+            ):
                 self.log.bad_setpoints += 1
                 return
             self.sp_q = frames.quat_normalize(tuple(msg.q))
             axis = frames.quat_rotate(self.sp_q, (0.0, 0.0, -1.0))
-            self.log.max_sp_tilt_rad = max(self.log.max_sp_tilt_rad, math.acos(max(-1.0, min(1.0, -axis[2]))))
+            self.log.max_sp_tilt_rad = max(
+                self.log.max_sp_tilt_rad, math.acos(max(-1.0, min(1.0, -axis[2])))
+            )
             self.sp_thrust = msg.thrust
             self.last_sp_t = self.t
             if self._awaiting_ms is not None and msg.time_boot_ms == self._awaiting_ms:
@@ -204,14 +219,20 @@ class FakeVehicle:
         elif t == "HEARTBEAT":
             self.log.heartbeats_from.add((msg.get_srcSystem(), msg.get_srcComponent(), msg.type))
         elif t == "COMMAND_LONG":
-            self.log.commands.append((time.monotonic(), msg.command, (msg.param1, msg.param2, msg.param3)))
+            self.log.commands.append(
+                (time.monotonic(), msg.command, (msg.param1, msg.param2, msg.param3))
+            )
             if self.ack:
                 self._on_command(msg)
         elif t == "PARAM_REQUEST_READ":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
             vals = {"MPC_THR_HOVER": self.hover, "COM_OF_LOSS_T": 1.0}
             if name in vals:
-                self._send(mavlink2.MAVLink_param_value_message(name.encode(), vals[name], 9, 2, list(vals).index(name)))
+                self._send(
+                    mavlink2.MAVLink_param_value_message(
+                        name.encode(), vals[name], 9, 2, list(vals).index(name)
+                    )
+                )
 
     def _on_command(self, msg) -> None:
         cmd = msg.command
@@ -245,7 +266,11 @@ class FakeVehicle:
         if cmd == C.MAV_CMD_REQUEST_MESSAGE:
             self._ack(cmd, 0, msg)
             if int(msg.param1) == 148:
-                self._send(mavlink2.MAVLink_autopilot_version_message(0xECFF, 0x010E0300, 0, 0, 0, bytes(8), bytes(8), bytes(8), 0, 0, 0))
+                self._send(
+                    mavlink2.MAVLink_autopilot_version_message(
+                        0xECFF, 0x010E0300, 0, 0, 0, bytes(8), bytes(8), bytes(8), 0, 0, 0
+                    )
+                )
             return None
         if cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._ack(cmd, 0, msg)
@@ -278,7 +303,9 @@ class FakeVehicle:
             thrust = self.mass * (self.g + 3.0 * self.vel[2])
         # attitude: first-order lag towards the setpoint (tau 0.05 s)
         k = min(1.0, dt / 0.05)
-        q = tuple(a + k * (b - a) for a, b in zip(self.q, q_sp if sum(x * y for x, y in zip(self.q, q_sp)) >= 0 else tuple(-c for c in q_sp)))
+        same_side = sum(x * y for x, y in zip(self.q, q_sp, strict=True)) >= 0
+        target = q_sp if same_side else tuple(-c for c in q_sp)
+        q = tuple(a + k * (b - a) for a, b in zip(self.q, target, strict=True))
         self.q = frames.quat_normalize(q)
         f_ned = frames.quat_rotate(self.q, (0.0, 0.0, -max(0.0, thrust) / self.mass))
         acc = (f_ned[0] + self.wind[0], f_ned[1] + self.wind[1], f_ned[2] + self.g + self.wind[2])
@@ -338,13 +365,24 @@ class FakeVehicle:
                 next_hb = self.t + 1.0
                 if self.foreign_setpoints:
                     other = mavlink2.MAVLink(None, srcSystem=77, srcComponent=191)
-                    m = mavlink2.MAVLink_set_attitude_target_message(0, self.sysid, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+                    m = mavlink2.MAVLink_set_attitude_target_message(
+                        0, self.sysid, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5
+                    )
                     try:
                         self.sock.sendto(m.pack(other), self.dest)
                     except OSError:
                         pass
             if self.t >= next_ess:
-                landed = 1 if (self.pos[2] >= -0.01 and not (self.armed and self.sp_thrust > self.hover and self.mode == "OFFBOARD")) else 2
+                landed = (
+                    1
+                    if (
+                        self.pos[2] >= -0.01
+                        and not (
+                            self.armed and self.sp_thrust > self.hover and self.mode == "OFFBOARD"
+                        )
+                    )
+                    else 2
+                )
                 self._send(mavlink2.MAVLink_extended_sys_state_message(0, landed))
                 next_ess = self.t + 0.2
             if self.lockstep:
@@ -352,9 +390,11 @@ class FakeVehicle:
             else:
                 wall_next += dt / self.speed
                 delay = wall_next - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                else:
+                if delay > 0.0015:
+                    time.sleep(delay - 0.0015)
+                while time.monotonic() < wall_next:  # spin the last 1.5 ms: precise frames
+                    self._recv_all()
+                if delay < -0.05:
                     wall_next = time.monotonic()
 
 

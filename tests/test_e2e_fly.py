@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
@@ -49,10 +48,21 @@ def flight(tmp_path_factory):
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--controller", "smc-nn",
         "--log", str(log), "--json",
     ]  # fmt: skip
-    sim_cmd = [sys.executable, "-m", "sitl_plant.cli", "sim", "step", "--json", "--controller", "smc-nn"]
+    sim_cmd = [
+        sys.executable,
+        "-m",
+        "sitl_plant.cli",
+        "sim",
+        "step",
+        "--json",
+        "--controller",
+        "smc-nn",
+    ]
     with open(log / "sitl.log", "w") as sl:
         sitl = subprocess.Popen(sitl_cmd, cwd=REPO, stdout=sl, stderr=subprocess.STDOUT)
-        sim = subprocess.Popen(sim_cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        sim = subprocess.Popen(
+            sim_cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         try:
             fly = subprocess.run(fly_cmd, cwd=REPO, capture_output=True, text=True, timeout=180)
             sim_out, _ = sim.communicate(timeout=120)
@@ -77,7 +87,9 @@ def _flight_metrics(log: Path, summary: dict):
     pos = np.stack([a[f"pos_enu_m_{c}"][m] for c in "xyz"], 1)
     ref = np.stack([a[f"ref_pos_enu_m_{c}"][m] for c in "xyz"], 1)
     eul = np.stack([a[f"euler_rad_{c}"][m] for c in ("phi", "theta", "psi")], 1)
-    return flight_metrics(t[m], pos, ref, eul, np.zeros_like(pos), summary["onset_s"], tuple(summary["hold_enu_m"]))
+    return flight_metrics(
+        t[m], pos, ref, eul, np.zeros_like(pos), summary["onset_s"], tuple(summary["hold_enu_m"])
+    )
 
 
 def test_step_mission_flies_lands_and_logs(flight):
@@ -95,7 +107,12 @@ def test_step_mission_flies_lands_and_logs(flight):
     seen = set()
     while (msg := m.recv_match()) is not None:
         seen.add((msg.get_srcSystem(), msg.get_type()))
-    assert {(245, "SET_ATTITUDE_TARGET"), (245, "HEARTBEAT"), (1, "HEARTBEAT"), (1, "COMMAND_ACK")} <= seen
+    assert {
+        (245, "SET_ATTITUDE_TARGET"),
+        (245, "HEARTBEAT"),
+        (1, "HEARTBEAT"),
+        (1, "COMMAND_ACK"),
+    } <= seen
 
 
 def test_vertical_step_matches_in_process_simulation(flight):

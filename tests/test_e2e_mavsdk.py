@@ -10,11 +10,14 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
+import struct
+import threading
 import time
 
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from tests.conftest import free_udp_port
 from tests.test_vehicle_helpers import Stack
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
@@ -62,6 +65,61 @@ class Observer:
         return False
 
 
+class Proxy:
+    """UDP relay between MAVSDK and the vehicle's offboard link that can drop the
+    SET_ATTITUDE_TARGET stream (everything else still flows, so MAVSDK stays connected).
+
+    Tracks sim time from the ATTITUDE messages it relays, and the sim time of the last
+    setpoint it let through.
+    """
+
+    def __init__(self, vehicle_remote: int, vehicle_bind: int, client_port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", vehicle_remote))
+        self.sock.settimeout(0.05)
+        self.vehicle = ("127.0.0.1", vehicle_bind)
+        self.client = ("127.0.0.1", client_port)
+        self.drop_setpoints = False
+        self.sim_ms = 0
+        self.last_sp_ms = 0
+        self.dropped = 0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    @staticmethod
+    def _msgid(data: bytes) -> int:
+        return data[7] | data[8] << 8 | data[9] << 16 if len(data) > 10 and data[0] == 0xFD else -1
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, src = self.sock.recvfrom(65536)
+            except (TimeoutError, OSError):
+                continue
+            mid = self._msgid(data)
+            if src == self.vehicle:
+                if mid == M.MAVLINK_MSG_ID_ATTITUDE:
+                    self.sim_ms = struct.unpack_from("<I", data, 10)[0]
+                dst = self.client
+            else:
+                if mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+                    if self.drop_setpoints:
+                        self.dropped += 1
+                        continue
+                    self.last_sp_ms = self.sim_ms
+                dst = self.vehicle
+            try:
+                self.sock.sendto(data, dst)
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2.0)
+        self.sock.close()
+
+
 async def _until(coro_fn, pred, timeout_s: float, period_s: float = 0.05):
     end = time.monotonic() + timeout_s
     last = None
@@ -73,7 +131,7 @@ async def _until(coro_fn, pred, timeout_s: float, period_s: float = 0.05):
     raise AssertionError(f"condition not met within {timeout_s} s (last value {last})")
 
 
-async def _flow(stack: Stack, obs: Observer) -> None:
+async def _flow(stack: Stack, obs: Observer, proxy: Proxy, client_port: int) -> None:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
@@ -81,10 +139,10 @@ async def _flow(stack: Stack, obs: Observer) -> None:
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
-    url = f"udpin://127.0.0.1:{stack.offboard_remote}"
+    url = f"udpin://127.0.0.1:{client_port}"
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as m:
-        handle = await asyncio.wait_for(m.add_any_connection(url), 10.0)
+        await asyncio.wait_for(m.add_any_connection(url), 10.0)
         system = await asyncio.wait_for(m.first_autopilot(timeout_s=15.0), 20.0)
         assert system is not None, "no autopilot discovered"
         tel, act = TelemetryAsync(system), ActionAsync(system)
@@ -92,7 +150,7 @@ async def _flow(stack: Stack, obs: Observer) -> None:
 
         # -- telemetry: health, position, attitude, armed, flight mode, landed state
         await _until(tel.health, lambda h: h.is_armable and h.is_global_position_ok, 20.0)
-        pos = await asyncio.wait_for(tel.position(), 5.0)
+        pos = await _until(tel.position, lambda p: math.isfinite(p.latitude_deg), 5.0)
         assert pos.latitude_deg == pytest.approx(47.397742, abs=1e-4)
         assert pos.relative_altitude_m == pytest.approx(0.0, abs=0.3)
         att = await asyncio.wait_for(tel.attitude_euler(), 5.0)
@@ -154,23 +212,20 @@ async def _flow(stack: Stack, obs: Observer) -> None:
         assert p.relative_altitude_m > 2.0
         await _until(tel.landed_state, lambda s: s == LandedState.IN_AIR, 2.0)
 
-        # -- stop streaming (drop MAVSDK's link): failsafe within COM_OF_LOSS_T + 0.2 s sim
-        obs.pump()
-        await asyncio.wait_for(m.remove_connection(handle), 10.0)
-        t_stop_ms = obs.sim_ms  # the newest sim time the vehicle had when streaming ended
+        # -- stop streaming (the relay drops MAVSDK's setpoints): failsafe within
+        #    COM_OF_LOSS_T + 0.2 s of sim time after the last setpoint
+        proxy.drop_setpoints = True
         assert await obs.wait(lambda o: any(t == "Failsafe activated" for _, t in o.texts), 10.0)
         t_fs_ms = next(t for t, s in obs.texts if s == "Failsafe activated")
-        dt = (t_fs_ms - t_stop_ms) * 1e-3
-        # MAVSDK re-sends every 50 ms of wall time (= 0.1 s sim at 2x), so the last
-        # setpoint is at most that much older than t_stop.
-        assert 1.0 - 0.15 <= dt <= 1.0 + 0.2 - 0.1, dt
+        dt = (t_fs_ms - proxy.last_sp_ms) * 1e-3
+        assert 1.0 - 0.02 <= dt <= 1.0 + 0.2, dt
+        assert proxy.dropped > 0
         assert await obs.wait(lambda o: o.heartbeat.custom_mode == 196608, 3.0)
         hb = obs.heartbeat
         assert (hb.base_mode, hb.system_status) == (209, 5)
-
-        # -- reconnect, land: lands and disarms
-        await asyncio.wait_for(m.add_any_connection(url), 10.0)
         await _until(tel.flight_mode, lambda fm: fm == FlightMode.POSCTL, 10.0)
+
+        # -- land: lands and disarms
         await asyncio.wait_for(act.land(), 10.0)
         await _until(tel.flight_mode, lambda fm: fm == FlightMode.LAND, 5.0)
         await _until(tel.armed, lambda a: not a, 30.0, period_s=0.2)
@@ -182,9 +237,12 @@ async def _flow(stack: Stack, obs: Observer) -> None:
 def test_mavsdk_end_to_end():
     stack = Stack(speed=SPEED)
     obs = Observer(stack.gcs_remote)
+    client_port = free_udp_port()
+    proxy = Proxy(stack.offboard_remote, stack.offboard_bind, client_port)
     try:
-        asyncio.run(asyncio.wait_for(_flow(stack, obs), 100.0))
+        asyncio.run(asyncio.wait_for(_flow(stack, obs, proxy, client_port), 100.0))
     finally:
         stack.close()
+        proxy.close()
         obs.sock.close()
     assert stack.status.get("vehicle") == 0

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from autopilot.frames import (
     euler_zyx_from_quat,
@@ -598,3 +600,78 @@ def test_config_loads_from_yaml_with_located_errors(tmp_path):
         load_dataclass(EstimatorConfig, neg)
     with pytest.raises(ValueError, match="finite"):
         EstimatorConfig(home_alt_m=math.nan)
+
+
+# --------------------------------------------------------------------------- property: finite
+_any_float = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(min_value=-20.0, max_value=20.0),
+    st.sampled_from([0.0, -G, 1e-300, 1e300, math.nan, math.inf]),
+)
+_vec = st.tuples(_any_float, _any_float, _any_float)
+
+
+@st.composite
+def _event(draw):
+    if draw(st.booleans()):
+        return (
+            "sensor",
+            dict(
+                dt=draw(st.sampled_from([DT, 0.0, -DT, 0.2, 10.0, math.nan])),
+                accel_frd_m_s2=draw(_vec),
+                gyro_frd_rad_s=draw(_vec),
+                mag_frd_gauss=draw(_vec),
+                abs_pressure_hpa=draw(_any_float),
+                fields_updated=draw(st.sampled_from([0x1BFF, 0x3F, 0x1C0, 0x1A00, 0])),
+            ),
+        )
+    return (
+        "gps",
+        dict(
+            lat_deg=draw(st.one_of(_any_float, st.just(SensorConfig().home_lat_deg))),
+            lon_deg=draw(st.one_of(_any_float, st.just(SensorConfig().home_lon_deg))),
+            alt_msl_m=draw(st.one_of(_any_float, st.just(SensorConfig().home_alt_m))),
+            vel_ned_m_s=draw(_vec),
+            eph_m=draw(_any_float),
+            epv_m=draw(_any_float),
+            fix_type=draw(st.integers(0, 6)),
+            satellites=draw(st.integers(0, 30)),
+        ),
+    )
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(events=st.lists(_event(), min_size=1, max_size=25))
+def test_no_input_sequence_makes_the_output_non_finite(events):
+    est = converged_at_rest(2.5)
+    t = est.output().t_s
+    for kind, kw in events:
+        if kind == "sensor":
+            dt = kw.pop("dt")
+            t = t + dt if math.isfinite(dt) else t
+            est.update_sensors(level_sample(t if math.isfinite(dt) else dt, **kw))
+        else:
+            est.update_gps(home_fix(t, **kw))
+        out = est.output()
+        assert finite(out)
+        assert math.isclose(sum(v * v for v in out.q_frd_to_ned), 1.0, rel_tol=1e-9)
+    # and it still works on good data afterwards
+    for _ in range(10):
+        t += DT
+        est.update_sensors(level_sample(t))
+    assert finite(est.output())
+
+
+def test_numerical_guard_restarts_instead_of_publishing_non_finite_state():
+    # white-box: no input reaches this (inputs are bounded); force a broken internal state
+    est = converged_at_rest()
+    t = est.output().t_s
+    est._vn = math.inf
+    est.update_sensors(level_sample(t + DT))
+    assert est.counters().numeric_resets == 1
+    out = est.output()
+    assert finite(out) and not out.attitude_valid and not out.position_valid
+    # it re-aligns on the next samples
+    for k in range(2, 800):
+        est.update_sensors(level_sample(t + k * DT))
+    assert est.output().attitude_valid

@@ -256,3 +256,21 @@ def test_config_is_validated():
         RunnerConfig(lockstep=False, speed=0.0)
     assert RunnerConfig().substeps == 4
     assert math.isfinite(RunnerConfig().speed)
+
+
+def test_one_datagram_per_frame_with_hil_sensor_last(quad_config):
+    ap = codec.ScriptedAutopilot([0.0] * 4, armed=False, boot_us=0)
+    seen: list[list[int]] = []
+
+    def peer(data):
+        seen.append([m.get_msgId() for m in codec.HilDecoder().datagram(data).messages])
+        return ap.feed(data)
+
+    plant, transport = make_plant(quad_config, ap, duration_s=0.2)
+    transport._peer = peer
+    plant.run()
+    frames = [ids for ids in seen if 107 in ids]
+    assert len(frames) == plant.stats.sensor_frames == len(seen) - len(ap.command_acks) - 1
+    assert all(ids[-1] == 107 and ids.count(107) == 1 for ids in frames)
+    assert any(113 in ids for ids in frames) and any(115 in ids for ids in frames)
+    assert frames[0][:3] == [113, 115, 0]  # GPS, ground truth, heartbeat, then HIL_SENSOR

@@ -6,8 +6,10 @@ import math
 from pathlib import Path
 
 import pytest
+from conftest import CONFIG
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import frames
 from autopilot.config import load_quad_config
@@ -15,8 +17,6 @@ from autopilot.link import codec as C
 from autopilot.link.telemetry import TelemetryState
 from autopilot.thrust import make_thrust_map
 from autopilot.types import AttitudeCommand
-from conftest import CONFIG
-from pymavlink.dialects.v20 import common as mavlink2
 
 QUAD = load_quad_config(CONFIG / "quad_thesis.yaml")
 REF_TLOG = Path("/work/shared/reference/px4-v1.14.3-sih-offboard.tlog")
@@ -43,20 +43,29 @@ def test_set_attitude_target_matches_pymavlink(phi, theta, psi, thrust, t_ms):
     the bytes equal pymavlink's own encoding, and the thrust axis points where eq. 2.9 says."""
     tm = make_thrust_map(QUAD.airframe)
     cmd = AttitudeCommand(thrust, (phi, theta, psi))
-    sp, events = C.setpoint_from_command(cmd, tm.thrust_norm, LIMITS, t_ms, 0.0, tm.hover_thrust_norm)
+    sp, events = C.setpoint_from_command(
+        cmd, tm.thrust_norm, LIMITS, t_ms, 0.0, tm.hover_thrust_norm
+    )
     assert events == []
     codec = C.Codec(245, 191, 1, 1)
     buf = codec.encode(codec.set_attitude_target(sp))
     m = _parse_one(buf)
     assert m.get_type() == "SET_ATTITUDE_TARGET"
-    assert (m.get_srcSystem(), m.get_srcComponent(), m.target_system, m.target_component) == (245, 191, 1, 1)
+    assert (m.get_srcSystem(), m.get_srcComponent(), m.target_system, m.target_component) == (
+        245,
+        191,
+        1,
+        1,
+    )
     assert m.time_boot_ms == t_ms
     assert m.type_mask == 0x07 and m.type_mask != 0 and not m.type_mask & 64
     assert m.thrust == pytest.approx(tm.thrust_norm(thrust), abs=1e-6)
     assert 0.0 <= m.thrust <= 1.0
     # same bytes as pymavlink building the message itself
     ref_mav = mavlink2.MAVLink(None, srcSystem=245, srcComponent=191)
-    ref = mavlink2.MAVLink_set_attitude_target_message(t_ms, 1, 1, 7, list(sp.q_frd_to_ned), 0, 0, 0, sp.thrust_norm)
+    ref = mavlink2.MAVLink_set_attitude_target_message(
+        t_ms, 1, 1, 7, list(sp.q_frd_to_ned), 0, 0, 0, sp.thrust_norm
+    )
     assert bytes(ref.pack(ref_mav)) == buf
     # physics: body -z (FRD) thrust axis in NED == thesis R(phi,theta,psi) e3 mapped to NED
     q = tuple(m.q)
@@ -75,7 +84,9 @@ def test_set_attitude_target_matches_pymavlink(phi, theta, psi, thrust, t_ms):
 def test_body_rate_feedforward_mask_and_frame(phi, theta, psi):
     """Feed-forward uses mask 0x04 (yaw rate ignored) and FRD rates = flu_to_frd(T^-1 eulerdot)."""
     cmd = AttitudeCommand(10.0, (phi, theta, psi), (0.3, -0.2, 0.1))
-    sp, _ = C.setpoint_from_command(cmd, lambda n: 0.4, LIMITS, 0, 0.0, 0.4, body_rate_feedforward=True)
+    sp, _ = C.setpoint_from_command(
+        cmd, lambda n: 0.4, LIMITS, 0, 0.0, 0.4, body_rate_feedforward=True
+    )
     assert sp.type_mask == C.TYPE_MASK_ATTITUDE_RATES_THRUST == 0x04
     flu = frames.body_rates_from_euler_rates((phi, theta, psi), (0.3, -0.2, 0.1))
     frd = frames.flu_to_frd(flu)
@@ -133,14 +144,20 @@ def test_telemetry_roundtrip_to_thesis_frames(phi, theta, psi, x, y, z, vx, vy, 
 def test_out_of_limit_and_non_finite_commands_are_never_sent(quad_config):
     tm = make_thrust_map(quad_config.airframe)
     # tilt beyond the limit is clamped
-    sp, ev = C.setpoint_from_command(AttitudeCommand(10.0, (0.5, -0.6, 0.0)), tm.thrust_norm, LIMITS, 0, 0.0, 0.4)
+    sp, ev = C.setpoint_from_command(
+        AttitudeCommand(10.0, (0.5, -0.6, 0.0)), tm.thrust_norm, LIMITS, 0, 0.0, 0.4
+    )
     phi, theta, _ = frames.euler_zyx_from_quat(frames.q_frd_ned_to_flu_enu(sp.q_frd_to_ned))
     assert abs(phi) == pytest.approx(TILT) and abs(theta) == pytest.approx(TILT)
     assert any("tilt_clamped" in e for e in ev)
     # thrust above the window is clamped, below zero too
-    sp, ev = C.setpoint_from_command(AttitudeCommand(500.0, (0.0, 0.0, 0.0)), tm.thrust_norm, LIMITS, 0, 0.0, 0.4)
+    sp, ev = C.setpoint_from_command(
+        AttitudeCommand(500.0, (0.0, 0.0, 0.0)), tm.thrust_norm, LIMITS, 0, 0.0, 0.4
+    )
     assert sp.thrust_norm <= 1.0 and any("thrust_clamped" in e for e in ev)
-    sp, ev = C.setpoint_from_command(AttitudeCommand(-3.0, (0.0, 0.0, 0.0)), tm.thrust_norm, LIMITS, 0, 0.0, 0.4)
+    sp, ev = C.setpoint_from_command(
+        AttitudeCommand(-3.0, (0.0, 0.0, 0.0)), tm.thrust_norm, LIMITS, 0, 0.0, 0.4
+    )
     assert sp.thrust_norm == 0.0 and ev
     # NaN anywhere, or valid=False: level at hover thrust, current yaw
     for cmd in (
@@ -196,7 +213,9 @@ def test_heartbeat_is_onboard_controller_from_191():
 
 
 def test_param_value_bytewise_integers():
-    raw = mavlink2.MAVLink_param_value_message(b"COM_RC_IN_MODE", 1.401298464324817e-45, 6, 875, 292)
+    raw = mavlink2.MAVLink_param_value_message(
+        b"COM_RC_IN_MODE", 1.401298464324817e-45, 6, 875, 292
+    )
     assert C.decode(raw).value == 1.0
     raw = mavlink2.MAVLink_param_value_message(b"MPC_THR_HOVER", 0.5, 9, 875, 580)
     p = C.decode(raw)

@@ -196,7 +196,9 @@ def test_offboard_accepted_waits_for_heartbeat_then_arms():
     assert d.sm.phase is Phase.ARM and O.SendCommand("arm") in out
 
 
-@pytest.mark.parametrize("result,name", [(2, "DENIED"), (3, "UNSUPPORTED"), (4, "FAILED"), (6, "CANCELLED")])
+@pytest.mark.parametrize(
+    "result,name", [(2, "DENIED"), (3, "UNSUPPORTED"), (4, "FAILED"), (6, "CANCELLED")]
+)
 def test_offboard_refusals_end_cleanly(result, name):
     d = Driver()
     d.to_offboard()

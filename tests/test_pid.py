@@ -71,3 +71,17 @@ def test_attitude_pid(quad_config):
 def test_non_finite_refused(quad_config):
     out = build_pid(quad_config).update(0.0, state(vel=(math.inf, 0, 0)), Reference(0.0, (0, 0, 2)))
     assert not out.torque.valid
+
+
+def test_recovers_after_a_non_finite_sample(quad_config):
+    ctrl = build_pid(quad_config)
+    ref = Reference(0.0, (0.0, 0.0, 2.5))
+    for k in range(50):
+        ctrl.update(k * 0.01, state(), ref)
+    bad = ctrl.update(0.5, state(pos=(0.0, math.nan, 2.0)), ref)
+    assert not bad.attitude.valid and not bad.torque.valid
+    assert all(math.isfinite(i) for i in ctrl.position.integral)
+    good = ctrl.update(0.51, state(), ref)
+    assert good.torque.valid and math.isfinite(good.torque.thrust_n)
+    nan_att = ctrl.attitude.update(0.52, state(), AttitudeCommand(math.nan, (0.0, 0.0, 0.0)))
+    assert not nan_att.valid and nan_att.thrust_n == 0.0

@@ -165,3 +165,19 @@ def test_reset_restores_alpha(quad_config):
         quad_config.smc.y.alpha,
         quad_config.smc.z.alpha,
     ]
+
+
+@pytest.mark.parametrize("build", [build_smc, build_smc_nn])
+def test_recovers_after_a_non_finite_sample(quad_config, build):
+    # GIVEN one NaN state in the middle of normal updates
+    ctrl = build(quad_config)
+    ref = Reference(0.0, (1.0, 1.0, 5.0))
+    for k in range(50):
+        ctrl.update(k * 0.001, hover_state(), ref)
+    bad = ctrl.update(0.05, hover_state(vel=(math.nan, 0.0, 0.0)), ref)
+    # THEN that sample is refused, alpha and the filters are untouched, and the next is valid
+    assert not bad.attitude.valid and not bad.torque.valid
+    assert all(math.isfinite(a) for a in ctrl.position.alpha)
+    good = ctrl.update(0.051, hover_state(), ref)
+    assert good.attitude.valid and good.torque.valid
+    assert all(math.isfinite(v) for v in good.attitude.euler_rate_rad_s + good.attitude.euler_rad)

@@ -147,10 +147,15 @@ def test_gains_validation_names_the_key(quad_config):
     assert all(getattr(g, f) == 1.0 for f in FLAGS)
 
 
-def test_non_finite_state_is_invalid(quad_config):
+def test_non_finite_state_is_invalid_and_does_not_poison_the_state(quad_config):
     ctrl = build_smc_nn_plus(quad_config)
-    out = ctrl.update(0.0, _state(vel=(math.inf, 0.0, 0.0)), Reference(0.0, (0.0, 0.0, 2.0)))
-    assert not out.attitude.valid
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    ctrl.update(0.0, _state(pos=(0.0, 0.0, 1.9)), ref)
+    out = ctrl.update(0.001, _state(vel=(math.inf, 0.0, 0.0)), ref)
+    assert not out.attitude.valid and not out.torque.valid
+    assert all(math.isfinite(v) for v in ctrl.position.sigma + ctrl.position.beta)
+    out = ctrl.update(0.002, _state(pos=(0.0, 0.0, 1.9)), ref)
+    assert out.attitude.valid and math.isfinite(out.attitude.thrust_n)
 
 
 # ----------------------------------------------------------------------------- closed loop

@@ -102,3 +102,12 @@ def test_trigger_unsynced_acts_on_attitude_only():
     assert not trig.should_act(tel, 0.0, False)
     tel.on_attitude(att(0.02), 0.0)
     assert trig.should_act(tel, 0.0, True)
+
+
+def test_trigger_odometry_is_complete_but_not_evidence_of_lockstep():
+    tel, trig = TelemetryState(), FrameTrigger()
+    o = Odometry(0.01, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), Q0, (0.0, 0.0, 0.0), 0)
+    tel.on_odometry(o, 0.0)
+    assert trig.should_act(tel, 0.0, True) and not trig.synced
+    tel.on_attitude(att(0.02), 0.0)
+    assert trig.should_act(tel, 0.0, True)  # no waiting for a position half

@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
+from conftest import CONFIG
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.config import load_quad_config
 from autopilot.thrust import make_thrust_map
-from conftest import CONFIG
 
 QUAD = load_quad_config(CONFIG / "quad_thesis.yaml")
 AF = QUAD.airframe

@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--realistic",
         action="store_true",
-        help="default sensor noise + the vehicle's estimator (default: ideal sensors, ground truth)",
+        help="default sensor noise + the estimator (default: ideal sensors, ground truth)",
     )
     p.add_argument("--timeout", type=float, default=150.0, help="wall-clock limit [s]")
     p.add_argument("--json", action="store_true", help="print only a JSON comparison on stdout")
@@ -98,7 +98,16 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def in_process_metrics(controller: str, timeout_s: float) -> dict | None:
     """``sitl-plant sim step --json`` (subprocess) -> its JSON object, or None."""
-    cmd = [sys.executable, "-m", "sitl_plant.cli", "sim", "step", "--json", "--controller", controller]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_plant.cli",
+        "sim",
+        "step",
+        "--json",
+        "--controller",
+        controller,
+    ]
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
     except (OSError, subprocess.TimeoutExpired):
@@ -133,7 +142,10 @@ def comparison_table(flight: dict | None, sim: dict | None, controller: str) -> 
             f = (flight or {}).get(axis, {}).get(key) if flight else None
             s = (sim or {}).get(axis, {}).get(key) if sim else None
             t = thesis[key][i] if thesis and key in thesis else None
-            rows.append(f"{label:<16}{axis:<5}{_fmt(f, digits):>14}{_fmt(s, digits):>12}{_fmt(t, digits):>11}")
+            rows.append(
+                f"{label:<16}{axis:<5}{_fmt(f, digits):>14}{_fmt(s, digits):>12}"
+                f"{_fmt(t, digits):>11}"
+            )
     return "\n".join(rows)
 
 
@@ -188,7 +200,9 @@ def main(args: argparse.Namespace) -> int:
         sitl_log.close()
     wall = time.monotonic() - t0
     if proc.returncode not in (0, None, -15, 143) and result.code != ExitCode.OK:
-        print(f"[demo] the SITL exited with {proc.returncode}; see {out_dir / 'sitl.log'}", file=err)
+        print(
+            f"[demo] the SITL exited with {proc.returncode}; see {out_dir / 'sitl.log'}", file=err
+        )
     sim_thread.join(max(1.0, args.timeout - wall))
     sim = sim_result.get("sim")
     flight_m = result.summary.get("metrics")
@@ -218,6 +232,9 @@ def main(args: argparse.Namespace) -> int:
         print(table, file=sys.stdout)
         if flight_m is None:
             print(f"(MAVLink-loop metrics: {result.summary.get('metrics_note')})", file=sys.stdout)
-        print(f"\nflight: exit {int(result.code)} ({result.code.name}) {result.message}; {wall:.1f} s wall")
+        print(
+            f"\nflight: exit {int(result.code)} ({result.code.name}) {result.message}; "
+            f"{wall:.1f} s wall"
+        )
         print(f"logs and plots in {out_dir}/")
     return int(result.code)

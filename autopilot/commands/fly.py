@@ -20,20 +20,43 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fly", help="fly a mission offboard (SET_ATTITUDE_TARGET to PX4)")
     p.add_argument("mission", help="mission YAML (e.g. config/missions/step.yaml)")
     p.add_argument("--connect", default="udpin:127.0.0.1:14540", help="pymavlink URL")
-    p.add_argument("--controller", default=None, help="controller name (default: the mission's, else smc-nn)")
-    p.add_argument("--config", default=None, help="airframe/gains YAML (default config/quad_thesis.yaml)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
+    p.add_argument(
+        "--controller", default=None, help="controller name (default: the mission's, else smc-nn)"
+    )
+    p.add_argument(
+        "--config", default=None, help="airframe/gains YAML (default config/quad_thesis.yaml)"
+    )
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="config override"
+    )
     p.add_argument("--rate", type=float, default=100.0, help="setpoint rate [Hz] (>= 20)")
-    p.add_argument("--log", default=None, metavar="DIR", help="write tlog, flight.npz/csv, summary.json")
-    p.add_argument("--dry-run", action="store_true", help="validate everything offline, connect to nothing")
+    p.add_argument(
+        "--log", default=None, metavar="DIR", help="write tlog, flight.npz/csv, summary.json"
+    )
+    p.add_argument(
+        "--dry-run", action="store_true", help="validate everything offline, connect to nothing"
+    )
     p.add_argument("--json", action="store_true", help="print only the summary JSON on stdout")
     p.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key file")
     p.add_argument("--sysid", type=int, default=1, help="vehicle system id to accept")
     p.add_argument("--own-sysid", type=int, default=245, help="our system id")
-    p.add_argument("--hover-thrust", type=float, default=None, help="hover throttle 0..1 (overrides MPC_THR_HOVER)")
-    p.add_argument("--ignore-vehicle-hover", action="store_true", help="do not calibrate from MPC_THR_HOVER")
-    p.add_argument("--link-loss", choices=("loiter", "land"), default="loiter", help="telemetry-loss action")
-    p.add_argument("--body-rates", action="store_true", help="send roll/pitch body-rate feed-forward (mask 0x04)")
+    p.add_argument(
+        "--hover-thrust",
+        type=float,
+        default=None,
+        help="hover throttle 0..1 (overrides MPC_THR_HOVER)",
+    )
+    p.add_argument(
+        "--ignore-vehicle-hover", action="store_true", help="do not calibrate from MPC_THR_HOVER"
+    )
+    p.add_argument(
+        "--link-loss", choices=("loiter", "land"), default="loiter", help="telemetry-loss action"
+    )
+    p.add_argument(
+        "--body-rates",
+        action="store_true",
+        help="send roll/pitch body-rate feed-forward (mask 0x04)",
+    )
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, help="wait for the vehicle [s]")
     p.set_defaults(func=main)
 
@@ -47,7 +70,7 @@ def _controller_name(args: argparse.Namespace, mission: object) -> str:
 
 
 def build(args: argparse.Namespace):
-    """Load and validate config, mission and controller; returns (cfg, quad, mission, cascade, name)."""
+    """Load and validate config, mission, controller: (cfg, quad, mission, cascade, name)."""
     from dataclasses import replace
 
     from autopilot.config import load_quad_config
@@ -70,7 +93,9 @@ def build(args: argparse.Namespace):
         link_loss_mode="AUTO.LAND" if args.link_loss == "land" else "AUTO.LOITER",
         body_rate_feedforward=args.body_rates,
     )
-    cfg = replace(cfg, handover=replace(HandoverConfig(), heartbeat_timeout_s=args.heartbeat_timeout))
+    cfg = replace(
+        cfg, handover=replace(HandoverConfig(), heartbeat_timeout_s=args.heartbeat_timeout)
+    )
     return cfg, quad, mission, cascade, name
 
 
@@ -139,9 +164,13 @@ def _dry_run(args, cfg, quad, mission, cascade, name) -> int:
     t_end, end_mode = mission_end(ref, mission)
     tm = make_thrust_map(quad.airframe, cfg.hover_thrust_norm)
     r0 = ref.sample(0.0)
-    st = VehicleState(0.0, r0.pos_enu_m, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    st = VehicleState(
+        0.0, r0.pos_enu_m, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    )
     cmd = cascade.position.update(0.0, st, r0)
-    limits = C.SetpointLimits(math.radians(quad.limits.tilt_max_deg), 0.0, quad.airframe.max_thrust_n)
+    limits = C.SetpointLimits(
+        math.radians(quad.limits.tilt_max_deg), 0.0, quad.airframe.max_thrust_n
+    )
     sp, events = C.setpoint_from_command(cmd, tm.thrust_norm, limits, 0, 0.0, tm.hover_thrust_norm)
     plan = {
         "mission": mission.name,
@@ -153,7 +182,11 @@ def _dry_run(args, cfg, quad, mission, cascade, name) -> int:
         "step_onset_s": ref.step_onset_s,
         "hover_thrust_norm": tm.hover_thrust_norm,
         "hover_thrust_source": tm.source,
-        "first_setpoint": {"q_frd_to_ned": list(sp.q_frd_to_ned), "thrust_norm": sp.thrust_norm, "type_mask": sp.type_mask},
+        "first_setpoint": {
+            "q_frd_to_ned": list(sp.q_frd_to_ned),
+            "thrust_norm": sp.thrust_norm,
+            "type_mask": sp.type_mask,
+        },
         "events": events,
     }
     if args.json:

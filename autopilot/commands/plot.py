@@ -104,7 +104,10 @@ def main(args: argparse.Namespace) -> int:
     try:
         paths = make_plots(log_dir, Path(args.out) if args.out else None)
     except FileNotFoundError:
-        print(f"autopilot plot: {log_dir / 'flight.npz'} not found (fly with --log DIR)", file=sys.stderr)
+        print(
+            f"autopilot plot: {log_dir / 'flight.npz'} not found (fly with --log DIR)",
+            file=sys.stderr,
+        )
         return 2
     except (KeyError, ValueError) as exc:
         print(f"autopilot plot: {log_dir}: unreadable flight log ({exc})", file=sys.stderr)

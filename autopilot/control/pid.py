@@ -32,6 +32,10 @@ from autopilot.types import AttitudeCommand, Reference, TorqueCommand, VehicleSt
 _isfinite = math.isfinite
 
 
+def _finite_or(v: float, default: float) -> float:
+    return v if _isfinite(v) else default
+
+
 def _clip(v: float, lim: float) -> float:
     return lim if v > lim else (-lim if v < -lim else v)
 
@@ -80,6 +84,9 @@ class PidPositionController:
         rax, ray, raz = reference.acc_enu_m_s2
         e = (rx - px, ry - py, rz - pz)
         de = (rvx - vx, rvy - vy, rvz - vz)
+        if not _isfinite(sum(e) + sum(de) + rax + ray + raz + reference.yaw_rad + t_s):
+            # refuse before touching the integrators
+            return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
         integ = self.integral
@@ -141,12 +148,14 @@ class PidAttitudeController:
     def update(self, t_s: float, state: VehicleState, command: AttitudeCommand) -> TorqueCommand:
         """Torques (U2, U3, U4) [N m] at ``t_s`` [s]."""
         if not command.valid:
-            return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
+            return TorqueCommand(_finite_or(command.thrust_n, 0.0), (0.0, 0.0, 0.0), valid=False)
         phi, theta, psi = state.euler_rad
         rates = euler_rates_from_body_rates(state.euler_rad, state.rate_flu_rad_s)
         phi_d, theta_d, psi_d = command.euler_rad
-        e = (phi_d - phi, theta_d - theta, wrap_pi(psi_d - psi))
         rd = command.euler_rate_rad_s
+        if not _isfinite(phi_d + theta_d + psi_d + phi + theta + psi + sum(rates) + sum(rd)):
+            return TorqueCommand(_finite_or(command.thrust_n, 0.0), (0.0, 0.0, 0.0), valid=False)
+        e = (phi_d - phi, theta_d - theta, wrap_pi(psi_d - psi))
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
         integ = self.integral
@@ -157,7 +166,7 @@ class PidAttitudeController:
                 integ[i] = _clip(integ[i] + e[i] * dt, self.i_limit[i])
             out[i] = inertia[i] * (kp[i] * e[i] + ki[i] * integ[i] + kd[i] * (rd[i] - rates[i]))
         if not _isfinite(out[0] + out[1] + out[2] + command.thrust_n):
-            return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
+            return TorqueCommand(_finite_or(command.thrust_n, 0.0), (0.0, 0.0, 0.0), valid=False)
         return TorqueCommand(command.thrust_n, (out[0], out[1], out[2]))
 
 

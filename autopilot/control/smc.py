@@ -45,6 +45,10 @@ _isfinite = math.isfinite
 MIN_VERTICAL_ACC_FRAC_G = 0.1
 
 
+def _finite_or(v: float, default: float) -> float:
+    return v if _isfinite(v) else default
+
+
 def thrust_and_tilt(
     mass_kg: float,
     g_m_s2: float,
@@ -158,6 +162,10 @@ class SmcPositionController:
         rax, ray, raz = reference.acc_enu_m_s2
         ex, ey, ez = rx - px, ry - py, rz - pz
         dex, dey, dez = rvx - vx, rvy - vy, rvz - vz
+        psi_d = reference.yaw_rad
+        if not _isfinite(ex + ey + ez + dex + dey + dez + rax + ray + raz + psi_d + t_s):
+            # refuse before touching alpha or the filters, so one bad sample cannot poison them
+            return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
         ax, ay, az = self.alpha
@@ -170,7 +178,6 @@ class SmcPositionController:
         o_x = ax * dex + rax + bx * _tanh(sx)  # eq. 3.13 O_x, reaching law eq. 3.6
         o_y = ay * dey + ray + by * _tanh(sy)  # eq. 3.13 O_y
         o_z = az * dez + raz + bz * _tanh(sz)  # eq. 3.13 O_z (g added once, below)
-        psi_d = reference.yaw_rad
         u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(
             self.mass_kg,
             self.g_m_s2,
@@ -193,7 +200,10 @@ class SmcPositionController:
             "phi_d_raw": phi_raw,
             "theta_d_raw": theta_raw,
         }
-        if not _isfinite(u1 + p + t + dp + dtt + ddp + ddt + psi_d):
+        if not _isfinite(
+            u1 + p + t + dp + dtt + ddp + ddt + reference.yaw_rate_rad_s + reference.yaw_acc_rad_s2
+        ):
+            self.attitude_reference.reset()
             return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
         return AttitudeCommand(
             u1,
@@ -224,7 +234,7 @@ class SmcAttitudeController:
     def update(self, t_s: float, state: VehicleState, command: AttitudeCommand) -> TorqueCommand:
         """Torques (U2, U3, U4) [N m] for the commanded attitude at ``t_s`` [s]."""
         if not command.valid:
-            return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
+            return TorqueCommand(_finite_or(command.thrust_n, 0.0), (0.0, 0.0, 0.0), valid=False)
         euler = state.euler_rad
         phi, theta, psi = euler
         dphi, dtheta, dpsi = euler_rates_from_body_rates(euler, state.rate_flu_rad_s)  # eq. 2.12
@@ -249,7 +259,7 @@ class SmcAttitudeController:
         u3 = iyy * (a_theta * de_theta + ddtheta_d + b_theta * _tanh(s_theta))  # eq. 3.11
         u4 = izz * (a_psi * de_psi + ddpsi_d + b_psi * _tanh(s_psi))  # eq. 3.12
         if not _isfinite(u2 + u3 + u4 + command.thrust_n):
-            return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
+            return TorqueCommand(_finite_or(command.thrust_n, 0.0), (0.0, 0.0, 0.0), valid=False)
         return TorqueCommand(command.thrust_n, (u2, u3, u4))
 
 

@@ -345,15 +345,20 @@ class SmcNnPlusPosition:
 
     def update(self, t_s: float, state: VehicleState, reference: Reference) -> AttitudeCommand:
         """One position-loop step at ``t_s`` [s]; ``valid=False`` on non-finite output."""
-        dt = 0.0 if self._t_prev is None else t_s - self._t_prev
-        if dt < 0.0:
-            dt = 0.0
-        self._t_prev = t_s
         pos = state.pos_enu_m
         vel = state.vel_enu_m_s
         rp = reference.pos_enu_m
         rv = reference.vel_enu_m_s
         ra = reference.acc_enu_m_s2
+        if not _isfinite(
+            t_s + sum(pos) + sum(vel) + sum(rp) + sum(rv) + sum(ra) + reference.yaw_rad
+        ):
+            # refuse before touching the integrators, adapted gains or the plans
+            return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
+        dt = 0.0 if self._t_prev is None else t_s - self._t_prev
+        if dt < 0.0:
+            dt = 0.0
+        self._t_prev = t_s
         alpha, beta, sigma, ki = self.alpha, self.beta, self.sigma, self.ki
         o = [0.0, 0.0, 0.0]
         s_out = [0.0, 0.0, 0.0]

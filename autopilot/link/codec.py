@@ -419,7 +419,9 @@ class Codec:
             MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
         )
 
-    def set_attitude_target(self, sp: AttitudeSetpoint) -> mavlink2.MAVLink_set_attitude_target_message:
+    def set_attitude_target(
+        self, sp: AttitudeSetpoint
+    ) -> mavlink2.MAVLink_set_attitude_target_message:
         """SET_ATTITUDE_TARGET for a validated :class:`AttitudeSetpoint`."""
         return mavlink2.MAVLink_set_attitude_target_message(
             int(sp.time_boot_ms) & 0xFFFFFFFF,
@@ -445,13 +447,17 @@ class Codec:
     def set_mode(self, mode_name: str) -> mavlink2.MAVLink_command_long_message:
         """MAV_CMD_DO_SET_MODE with the custom-mode bit and PX4 main/sub mode."""
         main, sub = PX4_MODES[mode_name]
-        return self.command_long(MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
+        return self.command_long(
+            MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        )
 
     def arm_disarm(self, arm: bool) -> mavlink2.MAVLink_command_long_message:
         """MAV_CMD_COMPONENT_ARM_DISARM (never forced)."""
         return self.command_long(MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
 
-    def set_message_interval(self, msg_id: int, rate_hz: float) -> mavlink2.MAVLink_command_long_message:
+    def set_message_interval(
+        self, msg_id: int, rate_hz: float
+    ) -> mavlink2.MAVLink_command_long_message:
         """MAV_CMD_SET_MESSAGE_INTERVAL for ``msg_id`` at ``rate_hz``."""
         return self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / rate_hz))
 
@@ -544,7 +550,9 @@ def decode(msg: mavlink2.MAVLink_message) -> object | None:
         if isinstance(name, bytes):
             name = name.decode("ascii", "replace")
         name = name.rstrip("\x00")
-        return ParamValue(name, param_float_to_value(msg.param_value, msg.param_type), msg.param_type)
+        return ParamValue(
+            name, param_float_to_value(msg.param_value, msg.param_type), msg.param_type
+        )
     if t == "EXTENDED_SYS_STATE":
         return ExtendedSysState(msg.landed_state)
     if t == "AUTOPILOT_VERSION":

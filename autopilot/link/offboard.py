@@ -405,7 +405,11 @@ class Handover:
         if hb.sysid != self.cfg.sysid:
             if hb.sysid not in self.other_sysids:
                 self.other_sysids.add(hb.sysid)
-                out.append(Status(f"ignoring heartbeat from system {hb.sysid} (--sysid is {self.cfg.sysid})"))
+                out.append(
+                    Status(
+                        f"ignoring heartbeat from system {hb.sysid} (--sysid is {self.cfg.sysid})"
+                    )
+                )
             return
         if hb.autopilot != MAV_AUTOPILOT_PX4:
             if self.phase is Phase.CONNECT:
@@ -420,7 +424,9 @@ class Handover:
         first = self.vehicle is None
         self.vehicle = hb
         if first and self.phase is Phase.CONNECT:
-            out.append(Status(f"vehicle {hb.sysid}/{hb.compid}: PX4, mode {hb.mode}, armed={hb.armed}"))
+            out.append(
+                Status(f"vehicle {hb.sysid}/{hb.compid}: PX4, mode {hb.mode}, armed={hb.armed}")
+            )
             self._goto(Phase.HANDSHAKE, now)
             out.append(SendRequests(self.cfg.params, version=True, intervals=True))
             if not hb.armed:
@@ -468,7 +474,9 @@ class Handover:
                 out, ExitCode.OFFBOARD_REFUSED, f"OFFBOARD refused: {label} -> {why}", now
             )
         elif self.phase is Phase.ARM:
-            self._fail_before_flight(out, ExitCode.ARM_REFUSED, f"arming refused: ARM -> {why}", now)
+            self._fail_before_flight(
+                out, ExitCode.ARM_REFUSED, f"arming refused: ARM -> {why}", now
+            )
         elif self.phase is Phase.LANDING:
             self._fallback_or_finish(out, f"{label} -> {why}", ExitCode.LAND_FAILED, now)
         elif self.phase is Phase.ABORTING:
@@ -537,7 +545,9 @@ class Handover:
         if self.abort is None or self.abort.stream is not Stream.OFF:
             out.append(SetStream(Stream.HOLD))  # keep-alive only; PX4 ignores it in AUTO modes
         aborting = self.phase is Phase.ABORTING
-        wait = mode == "AUTO.LAND" and (not aborting or (self.abort is not None and self.abort.wait_landed))
+        wait = mode == "AUTO.LAND" and (
+            not aborting or (self.abort is not None and self.abort.wait_landed)
+        )
         if wait:
             self.land_confirmed_vehicle_t = self.last_vehicle_t
             out.append(Status("waiting for landed and disarmed"))
@@ -553,7 +563,10 @@ class Handover:
             self._finish(out, ExitCode.OK, msg, now)
 
     def _check_landed(self, now: float, out: list[Action]) -> None:
-        if self.land_confirmed_vehicle_t is None or self.phase not in (Phase.LANDING, Phase.ABORTING):
+        if self.land_confirmed_vehicle_t is None or self.phase not in (
+            Phase.LANDING,
+            Phase.ABORTING,
+        ):
             return
         if self.landed_state == MAV_LANDED_STATE_ON_GROUND and not self.armed:
             self.land_confirmed_vehicle_t = None
@@ -570,8 +583,17 @@ class Handover:
         mono_span = ev.now_s - self.prestream_first_mono
         veh_span = ev.vehicle_t_s - self.prestream_first_vehicle
         c = self.cfg
-        if mono_span >= c.prestream_s and veh_span >= c.prestream_s and self.prestream_count >= c.prestream_min_count:
-            out.append(Status(f"pre-streamed {self.prestream_count} setpoints over {veh_span:.2f} s: requesting OFFBOARD"))
+        if (
+            mono_span >= c.prestream_s
+            and veh_span >= c.prestream_s
+            and self.prestream_count >= c.prestream_min_count
+        ):
+            out.append(
+                Status(
+                    f"pre-streamed {self.prestream_count} setpoints over {veh_span:.2f} s: "
+                    "requesting OFFBOARD"
+                )
+            )
             self._goto(Phase.OFFBOARD, ev.now_s)
             self._send(out, "set_mode", "OFFBOARD", ev.now_s)
 
@@ -579,7 +601,9 @@ class Handover:
         now = ev.now_s
         if self.phase is Phase.ABORTING:
             return  # first failsafe wins
-        in_flight = self.phase in (Phase.MISSION, Phase.LANDING) or (self.phase is Phase.ARM and self.armed)
+        in_flight = self.phase in (Phase.MISSION, Phase.LANDING) or (
+            self.phase is Phase.ARM and self.armed
+        )
         if not in_flight:
             self._fail_before_flight(out, ev.code, ev.reason, now)
             return
@@ -617,7 +641,12 @@ class Handover:
             if (have_all or in_phase > c.handshake_timeout_s) and ev.telemetry_ok:
                 missing = [p for p in c.params if p not in self.params]
                 if missing or self.version is None:
-                    out.append(Status(f"handshake incomplete (missing: {', '.join(missing) or 'AUTOPILOT_VERSION'}): using configured values"))
+                    out.append(
+                        Status(
+                            "handshake incomplete (missing: "
+                            f"{', '.join(missing) or 'AUTOPILOT_VERSION'}): using configured values"
+                        )
+                    )
                 if self.armed:
                     self._finish(
                         out,
@@ -632,19 +661,31 @@ class Handover:
                 self._finish(
                     out,
                     ExitCode.NO_VEHICLE,
-                    "no usable telemetry (LOCAL_POSITION_NED + ATTITUDE_QUATERNION) from the vehicle",
+                    "no usable telemetry (LOCAL_POSITION_NED + ATTITUDE_QUATERNION) "
+                    "from the vehicle",
                     now,
                 )
             return
         if self.phase is Phase.PRESTREAM and in_phase > c.prestream_s + c.telemetry_timeout_s:
-            self._fail_before_flight(out, ExitCode.NO_VEHICLE, "pre-stream did not complete (no telemetry)", now)
+            self._fail_before_flight(
+                out, ExitCode.NO_VEHICLE, "pre-stream did not complete (no telemetry)", now
+            )
             return
         self._tick_pending(now, out)
         if self.land_confirmed_vehicle_t is not None:
-            if ev.vehicle_t_s - self.land_confirmed_vehicle_t > c.land_timeout_s or in_phase > 3 * c.land_timeout_s:
+            if (
+                ev.vehicle_t_s - self.land_confirmed_vehicle_t > c.land_timeout_s
+                or in_phase > 3 * c.land_timeout_s
+            ):
                 self.land_confirmed_vehicle_t = None
                 code = self.abort.code if self.abort is not None else ExitCode.LAND_FAILED
-                self._finish(out, code, f"vehicle not landed and disarmed {c.land_timeout_s:.0f} s after AUTO.LAND (it remains in AUTO.LAND)", now)
+                self._finish(
+                    out,
+                    code,
+                    f"vehicle not landed and disarmed {c.land_timeout_s:.0f} s after AUTO.LAND "
+                    "(it remains in AUTO.LAND)",
+                    now,
+                )
 
     def _tick_pending(self, now: float, out: list[Action]) -> None:
         p, c = self.pending, self.cfg
@@ -666,7 +707,11 @@ class Handover:
                 return
             p.attempts += 1
             p.sent_at = now
-            out.append(Status(f"{self._label(p)}: no COMMAND_ACK, retrying ({p.attempts}/{c.max_attempts})"))
+            out.append(
+                Status(
+                    f"{self._label(p)}: no COMMAND_ACK, retrying ({p.attempts}/{c.max_attempts})"
+                )
+            )
             out.append(SendCommand(p.kind, p.arg))
 
 

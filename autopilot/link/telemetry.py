@@ -82,6 +82,7 @@ class TelemetryState:
         self._att_rejects = 0
         self._reset_counter: int | None = None
         self.rejected = 0
+        self.odom_t_s = -math.inf  # time of the last ODOMETRY (a complete frame by itself)
 
     # ---- inputs
     def on_position(self, s: PositionNed, now_s: float, force: bool = False) -> bool:
@@ -144,12 +145,17 @@ class TelemetryState:
         if reset:
             self.events.append(f"estimator reset (counter {s.reset_counter}): re-anchored")
         self._reset_counter = s.reset_counter
+        self.odom_t_s = s.t_boot_s
         ok_p = True
         if self.pos is None or s.t_boot_s > self.pos.t_boot_s:
-            ok_p = self.on_position(PositionNed(s.t_boot_s, s.pos_ned_m, s.vel_ned_m_s), now_s, reset)
+            ok_p = self.on_position(
+                PositionNed(s.t_boot_s, s.pos_ned_m, s.vel_ned_m_s), now_s, reset
+            )
         ok_a = True
         if self.att is None or s.t_boot_s > self.att.t_boot_s:
-            ok_a = self.on_attitude(AttitudeFrd(s.t_boot_s, s.q_frd_to_ned, s.rate_frd_rad_s), now_s, reset)
+            ok_a = self.on_attitude(
+                AttitudeFrd(s.t_boot_s, s.q_frd_to_ned, s.rate_frd_rad_s), now_s, reset
+            )
         return ok_p and ok_a
 
     # ---- outputs
@@ -194,7 +200,8 @@ class FrameTrigger:
 
     A lockstep vehicle sends position and attitude of one step with the *same*
     timestamp and waits for the answer; real PX4 streams them at unrelated rates.
-    The trigger learns which case it is in: once it has seen equal timestamps it is
+    The trigger learns which case it is in: once it has seen equal timestamps (from
+    separate messages; one ODOMETRY is complete by itself and proves nothing) it is
     ``synced`` and acts on each complete frame (waiting at most ``grace_s`` for the
     second half); otherwise it acts on each new attitude sample.
     """
@@ -215,7 +222,8 @@ class FrameTrigger:
         if newest <= self.last_acted_t:
             return False
         if tp == ta:
-            self.synced = True
+            if tp != tel.odom_t_s:  # separate messages sharing one time: a lockstep frame
+                self.synced = True
             return self._act(newest)
         if self.synced:
             if self._pending_since is None:

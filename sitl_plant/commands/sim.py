@@ -5,6 +5,16 @@
     sitl-plant sim step-wind --json           # exactly one JSON object on stdout
     sitl-plant sim track --plot out/          # PNGs of Figs 4.2-4.16
 
+``--json`` prints exactly one object on stdout::
+
+    {"scenario", "controller", "status", "sim_time_s", "wall_time_s",
+     "metrics": {"x"|"y"|"z": {"reach_s", "overshoot_pct", "sse_m", "rms_m"}},
+     "max_tilt_deg", "chattering": {"U2", "U3", "U4"}}
+
+(``null`` for a reach never held, an axis without a step, or a non-finite number;
+``status`` is ``ok``, ``diverged`` or ``invalid_command``; definitions in
+:mod:`sitl_plant.metrics`).
+
 ``--set key.path=value`` overrides the quad config (``config/quad_thesis.yaml``); a key
 starting with ``scenario.`` overrides the scenario file instead
 (``--set scenario.world.mass_scale=1.3``). Exit status: 0 ran to the end, 1 diverged or
@@ -187,7 +197,8 @@ def summary_line(result: SimResult, wall_time_s: float) -> str:
 def write_plots(
     scenario: Scenario, config: QuadConfig, main_result: SimResult, out_dir: str
 ) -> list[str]:
-    """Run the companions the figures need (SMC, SMC-NN, PID, sigmoid) and write PNGs."""
+    """Run the companions the figures need (SMC, SMC-NN, PID; SMC-NN with the other
+    activation and the other attitude-reference method) and write the PNGs."""
     from sitl_plant.plots import write_thesis_figures
 
     runs = {main_result.controller: main_result}
@@ -201,7 +212,17 @@ def write_plots(
         else:
             nn = dataclasses.replace(config.nn, activation=activation)
             act[activation] = simulate(scenario, dataclasses.replace(config, nn=nn), "smc-nn")
-    paths = write_thesis_figures(runs, out_dir, main=main_result.controller, activation_runs=act)
+    refs = {}
+    for method in ("filtered", "second_order"):
+        if config.attitude_reference.method == method:
+            refs[method] = runs["smc-nn"]
+        else:
+            ar = dataclasses.replace(config.attitude_reference, method=method)
+            cfg = dataclasses.replace(config, attitude_reference=ar)
+            refs[method] = simulate(scenario, cfg, "smc-nn")
+    paths = write_thesis_figures(
+        runs, out_dir, main=main_result.controller, activation_runs=act, reference_runs=refs
+    )
     return [str(p) for p in paths]
 
 

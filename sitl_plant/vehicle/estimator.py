@@ -552,9 +552,10 @@ class Estimator:
             return
         if not self._initialized:
             self._align(t, acc, sample.mag_frd_gauss if mag_ok else None)
-            if self._initialized and baro_alt == baro_alt:
-                self._baro_sample(t, baro_alt)
-            self._record()
+            if self._initialized:
+                if baro_alt == baro_alt:
+                    self._baro_sample(t, baro_alt)
+                self._record()
             self._out = None
             return
         dt = t - self._t
@@ -562,7 +563,9 @@ class Estimator:
             dt = self._cfg.max_dt_s
             cnt["dt_clamped"] += 1
         self._t = t
-        self._propagate(dt, acc, gyr, sample.mag_frd_gauss if mag_ok else None)
+        self._out = None
+        if not self._propagate(dt, acc, gyr, sample.mag_frd_gauss if mag_ok else None):
+            return  # numerical restart (never seen): wait for the next sample
         if baro_alt == baro_alt:
             self._baro_sample(t, baro_alt)
         if self._aiding and t - self._t_gps_fused > self._cfg.gps_timeout_s:
@@ -571,7 +574,6 @@ class Estimator:
         if not self._aiding and t - self._t_noaid_fuse >= 0.1:
             self._noaid_fuse(t)
         self._record()
-        self._out = None
 
     def _record(self) -> None:
         """Append the present (pn, pe, pd, vn, ve, vd) to the delay buffer."""
@@ -707,8 +709,8 @@ class Estimator:
         self._t_noaid_fuse = t
         self._initialized = True
 
-    def _propagate(self, dt: float, acc: Vec3, gyr: Vec3, mag: Vec3 | None) -> None:
-        """One IMU step: complementary attitude correction + integration + NED prediction."""
+    def _propagate(self, dt: float, acc: Vec3, gyr: Vec3, mag: Vec3 | None) -> bool:
+        """One IMU step: attitude correction + integration + NED prediction; False if reset."""
         c = self._cfg
         q0, q1, q2, q3 = self._q0, self._q1, self._q2, self._q3
         fx, fy, fz = acc
@@ -851,6 +853,8 @@ class Estimator:
         self._vn, self._ve, self._vd = vn, ve, vd
         if not abs(pn + pe + pd + vn + ve + vd + n0 + n1 + n2 + n3) < 1e12:
             self._numeric_reset()
+            return False
+        return True
 
     def _cal_still_halves(self) -> bool:
         """True if the mean accel and mean mag stayed put between the window's halves."""

@@ -125,7 +125,7 @@ class VehicleConfig:
     attitude_loop: str = "px4"
     ground_truth: bool = False
     lockstep_offboard: bool = False
-    lockstep_deadline_ms: float = 10.0
+    lockstep_deadline_ms: float = 20.0
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     max_datagram_bytes: int = 4096
     max_commands_per_s: int = 200
@@ -147,6 +147,17 @@ class Link:
 
 def _counter(d: dict[str, int], key: str, n: int = 1) -> None:
     d[key] = d.get(key, 0) + n
+
+
+_MSG_HIL_STATE = M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+
+
+def _is_lone_frame(data: bytes, msg_id: int) -> bool:
+    """True if ``data`` is exactly one MAVLink 2 frame of message ``msg_id`` (header peek)."""
+    if len(data) < 12 or data[0] != 0xFD:
+        return False
+    size = 12 + data[1] + (13 if data[2] & 1 else 0)
+    return len(data) == size and (data[7] | data[8] << 8 | data[9] << 16) == msg_id
 
 
 class VirtualPixhawk:
@@ -265,6 +276,10 @@ class VirtualPixhawk:
         HIL_SENSOR id 0, unless held by ``--lockstep-offboard``).
         """
         out = [] if self._hil_greeted else self.hil_greeting()
+        if self.estimator is not None and not stream and _is_lone_frame(data, _MSG_HIL_STATE):
+            # the honest estimator never reads the truth: skip its decode (speed)
+            _counter(self.counts, "hil_state_skipped")
+            return out
         res = self._hil_dec.stream(data) if stream else self._hil_dec.datagram(data)
         if res.n_bad:
             _counter(self.counts, "hil_bad_frames", res.n_bad)
@@ -911,8 +926,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="hold sim time until the offboard setpoint answering the telemetry arrives",
     )  # fmt: skip
     g.add_argument(
-        "--lockstep-deadline-ms", type=float, default=10.0,
-        help="sim time the offboard answer may lag [ms] (default 10)",
+        "--lockstep-deadline-ms", type=float, default=20.0,
+        help="sim time the offboard answer may lag [ms] (default 20)",
     )  # fmt: skip
     g.add_argument(
         "--lockstep-wall-timeout", type=float, default=0.5,
