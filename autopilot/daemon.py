@@ -33,7 +33,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from autopilot import frames
 from autopilot.config import QuadConfig
 from autopilot.control.base import PositionController
 from autopilot.flightlog import FlightLog, step_metrics, write_summary
@@ -807,9 +806,4 @@ class Daemon:
         }
 
 
-def vehicle_position_enu(state: VehicleState) -> tuple[float, float, float]:
-    """ENU position of a state (helper for callers that print it)."""
-    return state.pos_enu_m
-
-
-__all__ = ["Daemon", "DaemonConfig", "FlightResult", "mission_end", "frames"]
+__all__ = ["Daemon", "DaemonConfig", "FlightResult", "mission_end"]

@@ -286,3 +286,74 @@ def test_smc_nn_position_loop_plugs_in(quad_config):
     cmd = c.position.update(0.0, st, Reference(0.0, (0.0, 0.0, 2.0)))
     assert cmd.valid and cmd.thrust_n == pytest.approx(quad_config.airframe.weight_n, rel=1e-6)
     assert "alpha_x" in c.position.internals()
+
+
+LOITER_MISSION = """
+version: 1
+name: no_land
+frame: local_enu
+defaults: {climb_speed_m_s: 1.0}
+geofence: {max_altitude_m: 10.0, radius_m: 20.0}
+items:
+  - takeoff: {altitude_m: 1.0}
+  - hover: {duration_s: 1.0}
+"""
+
+
+@pytest.mark.timeout(60)
+def test_mission_without_land_ends_in_loiter():
+    res, vlog, v = fly(mission_text=LOITER_MISSION)
+    assert res.code == ExitCode.OK, res.message
+    assert "AUTO.LOITER" in res.message
+    assert v.mode == "AUTO.LOITER" and v.armed and v.altitude_m > 0.8  # PX4 holds it
+
+
+def _cli(*args, timeout=60):
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    return subprocess.run(
+        [sys.executable, "-m", "autopilot.cli", "fly", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_cli_rejects_a_rate_below_20_hz():
+    r = _cli("config/missions/step.yaml", "--rate", "10", "--dry-run")
+    assert r.returncode == ExitCode.USAGE and "20" in r.stderr and r.stdout == ""
+
+
+def test_cli_bad_mission_names_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("version: 1\nname: x\nframe: local_enu\nitems:\n  - takeof: {altitude_m: 1}\n")
+    r = _cli(str(bad), "--dry-run")
+    assert r.returncode == ExitCode.USAGE and "bad.yaml:5" in r.stderr
+
+
+def test_cli_dry_run_json_is_the_only_stdout():
+    r = _cli("config/missions/step.yaml", "--dry-run", "--json")
+    assert r.returncode == 0, r.stderr
+    plan = json.loads(r.stdout)
+    assert plan["hand_back_mode"] == "AUTO.LAND" and plan["step_onset_s"] == pytest.approx(13.75)
+    assert plan["first_setpoint"]["type_mask"] == 7
+
+
+@pytest.mark.timeout(30)
+def test_cli_no_vehicle_exits_3_with_json_summary():
+    port = free_udp_port()
+    r = _cli(
+        "config/missions/step.yaml",
+        "--connect",
+        f"udpin:127.0.0.1:{port}",
+        "--heartbeat-timeout",
+        "1",
+        "--json",
+    )
+    assert r.returncode == ExitCode.NO_VEHICLE
+    assert json.loads(r.stdout)["exit_name"] == "NO_VEHICLE"
+    assert "no vehicle heartbeat" in r.stderr

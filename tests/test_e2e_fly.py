@@ -139,3 +139,110 @@ def test_horizontal_step_matches_in_process_simulation(flight):
         assert a.reach_s is not None, f"{axis} never settles in the 0.02 m band"
         assert abs(a.reach_s - sim[axis]["reach_s"]) <= 0.15 * sim[axis]["reach_s"]
         assert abs(a.sse_m - sim[axis]["sse_m"]) <= 0.01
+
+
+class _Proxy:
+    """SITL offboard link <-> proxy <-> daemon, parsing what the SITL says; can cut the downlink."""
+
+    def __init__(self, front_port: int, daemon_port: int, sitl_port: int):
+        import threading
+
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", front_port))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.daemon, self.sitl = ("127.0.0.1", daemon_port), ("127.0.0.1", sitl_port)
+        self.parser = mavlink2.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.cut = False
+        self.cut_at_alt_m = 1.0
+        self.alt_m, self.armed, self.mode = 0.0, False, 0
+        self.modes_after_cut: list[int] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        import select
+
+        from autopilot.link.codec import px4_custom_mode
+
+        offboard = px4_custom_mode("OFFBOARD")
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for s in r:
+                try:
+                    data, _ = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.back:
+                    self.front.sendto(data, self.sitl)
+                    continue
+                for m in self.parser.parse_buffer(data) or []:
+                    t = m.get_type()
+                    if t == "LOCAL_POSITION_NED":
+                        self.alt_m = -m.z
+                    elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
+                        self.armed, self.mode = bool(m.base_mode & 128), m.custom_mode
+                        if self.cut:
+                            self.modes_after_cut.append(m.custom_mode)
+                if (
+                    not self.cut
+                    and self.armed
+                    and self.mode == offboard
+                    and self.alt_m > self.cut_at_alt_m
+                ):
+                    self.cut = True
+                if not self.cut:
+                    self.back.sendto(data, self.daemon)
+
+    def close(self):
+        self._stop.set()
+        self._t.join(2)
+        self.front.close()
+        self.back.close()
+
+
+@pytest.mark.timeout(120)
+def test_link_loss_through_a_proxy_hands_the_sitl_to_loiter_or_land():
+    """GIVEN the SITL's telemetry cut by a proxy in flight THEN the daemon's failsafe hands
+    the vehicle to LOITER/LAND (it ends there) and `autopilot fly` exits 7."""
+    from autopilot.link.codec import px4_custom_mode
+
+    p_daemon, p_hil, p_off, p_front = _ports(4)
+    proxy = _Proxy(p_front, p_daemon, p_off)
+    sitl_cmd = [
+        sys.executable, "-m", "sitl_plant.cli", "run", "--lockstep-offboard", "--speed", "1",
+        "--no-gcs", "--sensors", "ideal", "--ground-truth",
+        "--hil-udp", f"127.0.0.1:{p_hil}", "--offboard-bind", f"127.0.0.1:{p_off}",
+        "--offboard-remote", f"127.0.0.1:{p_front}",
+    ]  # fmt: skip
+    fly_cmd = [
+        sys.executable, "-m", "autopilot.cli", "fly", "config/missions/step.yaml",
+        "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json",
+    ]  # fmt: skip
+    sitl = subprocess.Popen(
+        sitl_cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        fly = subprocess.run(fly_cmd, cwd=REPO, capture_output=True, text=True, timeout=90)
+        import time
+
+        time.sleep(2.5)  # let the SITL settle into the requested mode
+    finally:
+        sitl.terminate()
+        try:
+            sitl.wait(5)
+        except subprocess.TimeoutExpired:
+            sitl.kill()
+        proxy.close()
+    assert proxy.cut, "the flight never reached the cut altitude"
+    assert fly.returncode == 7, fly.stderr[-2000:]
+    assert "telemetry lost" in json.loads(fly.stdout)["message"]
+    assert proxy.modes_after_cut, "no heartbeat observed after the cut"
+    assert proxy.modes_after_cut[-1] in (
+        px4_custom_mode("AUTO.LOITER"),
+        px4_custom_mode("AUTO.LAND"),
+    )

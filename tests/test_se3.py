@@ -138,3 +138,32 @@ def test_se3_step_closed_loop(quad_config):
     for a in "xyz":
         assert ax[a].overshoot_pct < 1.0
         assert ax[a].sse_m < 0.005
+
+
+def test_attitude_feed_forward_matches_lee_eq13_in_numpy(quad_config):
+    # independent evaluation of Lee eq. 10 and 13 with numpy matrices
+    import numpy as np
+
+    from autopilot.frames import body_rates_from_euler_rates, quat_to_rotation
+
+    g = Se3Gains()
+    att = Se3Attitude(quad_config, g)
+    euler = (0.1, -0.2, 0.5)
+    euler_d = (0.05, 0.1, 0.3)
+    rate_d, acc_d = (0.2, -0.1, 0.4), (1.0, 0.5, -0.3)
+    w = np.array([0.3, -0.2, 0.1])
+    st = _state(euler=euler, rate=tuple(w))
+    tq = att.update(0.0, st, AttitudeCommand(9.0, euler_d, rate_d, acc_d))
+    r = np.array(quat_to_rotation(st.q_flu_to_enu))
+    rd = np.array(euler_zyx_to_rotation(*euler_d))
+    j = np.diag(quad_config.airframe.inertia_kg_m2)
+    kr = j @ np.diag([g.kr_rp, g.kr_rp, g.kr_yaw])
+    kw = j @ np.diag([g.kw_rp, g.kw_rp, g.kw_yaw])
+    wd = np.array(body_rates_from_euler_rates(euler_d, rate_d))
+    wdd = np.array(body_rates_from_euler_rates(euler_d, acc_d))
+    s = rd.T @ r - r.T @ rd
+    e_r = 0.5 * np.array([s[2, 1], s[0, 2], s[1, 0]])
+    e_w = w - r.T @ rd @ wd
+    q = r.T @ rd
+    m = -kr @ e_r - kw @ e_w + np.cross(w, j @ w) - j @ (np.cross(w, q @ wd) - q @ wdd)
+    assert tq.torque_flu_n_m == pytest.approx(tuple(m), rel=1e-9, abs=1e-12)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from autopilot.link.codec import AttitudeFrd, Odometry, PositionNed
 from autopilot.link.telemetry import FrameTrigger, TelemetryGates, TelemetryState
 
@@ -28,6 +30,14 @@ def test_not_ready_until_both_and_age_uses_arrival_times():
     assert tel.age_s(10.5) == 0.5  # the older of the two arrivals counts
     s = tel.vehicle_state()
     assert s.t_s == 1.0 and s.pos_enu_m == (0.0, 0.0, 1.0)
+
+
+def test_position_lagging_attitude_in_telemetry_time_is_stale():
+    """Fresh arrivals but a position 0.6 s older (vehicle time) than the attitude: stale."""
+    tel = TelemetryState()
+    tel.on_position(pos(1.0), now_s=0.5)
+    tel.on_attitude(att(1.6), now_s=0.5)
+    assert tel.age_s(0.5) == pytest.approx(0.6)
 
 
 def test_position_jump_rejected_then_reanchored():

@@ -187,7 +187,7 @@ class Stack:
                  sensors: str = "ideal", ground_truth: bool = True):  # fmt: skip
         import argparse
 
-        from conftest import free_udp_port
+        from tests.conftest import free_udp_port
 
         from sitl_plant.hil.transport import UdpClient
         from sitl_plant.vehicle import runner

@@ -237,46 +237,48 @@ class Se3Attitude:
         """One step [s]; passes ``command.thrust_n`` through."""
         if not command.valid:
             return TorqueCommand(0.0, (0.0, 0.0, 0.0), valid=False)
-        phi_d, theta_d, psi_d = command.euler_rad
-        r_d = euler_zyx_to_rotation(phi_d, theta_d, psi_d)
+        euler_d = command.euler_rad
+        r_d = euler_zyx_to_rotation(euler_d[0], euler_d[1], euler_d[2])
         r = quat_to_rotation(state.q_flu_to_enu)
-        er = attitude_error(r_d, r)  # Lee eq. 10
-        w = state.rate_flu_rad_s
-        wd = body_rates_from_euler_rates(command.euler_rad, command.euler_rate_rad_s)
-        wdd = body_rates_from_euler_rates(command.euler_rad, command.euler_acc_rad_s2)
-        # Q = R^T R_d; Q[i][j] = sum_k R[k][i] R_d[k][j]
-        q = [[r[0][i] * r_d[0][j] + r[1][i] * r_d[1][j] + r[2][i] * r_d[2][j] for j in range(3)]
-             for i in range(3)]  # fmt: skip
-        qwd = (
-            q[0][0] * wd[0] + q[0][1] * wd[1] + q[0][2] * wd[2],
-            q[1][0] * wd[0] + q[1][1] * wd[1] + q[1][2] * wd[2],
-            q[2][0] * wd[0] + q[2][1] * wd[1] + q[2][2] * wd[2],
-        )
-        qwdd = (
-            q[0][0] * wdd[0] + q[0][1] * wdd[1] + q[0][2] * wdd[2],
-            q[1][0] * wdd[0] + q[1][1] * wdd[1] + q[1][2] * wdd[2],
-            q[2][0] * wdd[0] + q[2][1] * wdd[1] + q[2][2] * wdd[2],
-        )
-        ew = (w[0] - qwd[0], w[1] - qwd[1], w[2] - qwd[2])  # Lee eq. 10
-        j, kr, kw = self._j, self._kr, self._kw
-        jw = (j[0] * w[0], j[1] * w[1], j[2] * w[2])
-        w_x_jw = (
-            w[1] * jw[2] - w[2] * jw[1],
-            w[2] * jw[0] - w[0] * jw[2],
-            w[0] * jw[1] - w[1] * jw[0],
-        )
-        w_x_qwd = (
-            w[1] * qwd[2] - w[2] * qwd[1],
-            w[2] * qwd[0] - w[0] * qwd[2],
-            w[0] * qwd[1] - w[1] * qwd[0],
-        )
-        tau = tuple(  # Lee eq. 13 (thesis eq. 2.21-2.23 sign convention: FLU torques)
-            -kr[i] * er[i] - kw[i] * ew[i] + w_x_jw[i] - j[i] * (w_x_qwd[i] - qwdd[i])
-            for i in range(3)
-        )
-        if not _finite(command.thrust_n, *tau):
+        erx, ery, erz = attitude_error(r_d, r)  # Lee eq. 10
+        wx, wy, wz = state.rate_flu_rad_s
+        jx, jy, jz = self._j
+        krx, kry, krz = self._kr
+        kwx, kwy, kwz = self._kw
+        # W x J W (Lee eq. 13)
+        gx = wy * jz * wz - wz * jy * wy
+        gy = wz * jx * wx - wx * jz * wz
+        gz = wx * jy * wy - wy * jx * wx
+        rate_d = command.euler_rate_rad_s
+        acc_d = command.euler_acc_rad_s2
+        if rate_d == (0.0, 0.0, 0.0) and acc_d == (0.0, 0.0, 0.0):
+            # set-point: W_d = Wdot_d = 0, so e_W = W and the feed-forward vanishes
+            tx = -krx * erx - kwx * wx + gx
+            ty = -kry * ery - kwy * wy + gy
+            tz = -krz * erz - kwz * wz + gz
+        else:
+            wd = body_rates_from_euler_rates(euler_d, rate_d)
+            wdd = body_rates_from_euler_rates(euler_d, acc_d)
+            # Q = R^T R_d; Q[i][j] = sum_k R[k][i] R_d[k][j]; a = Q W_d, b = Q Wdot_d
+            a = [0.0, 0.0, 0.0]
+            b = [0.0, 0.0, 0.0]
+            for i in range(3):
+                r0i, r1i, r2i = r[0][i], r[1][i], r[2][i]
+                for jj in range(3):
+                    qij = r0i * r_d[0][jj] + r1i * r_d[1][jj] + r2i * r_d[2][jj]
+                    a[i] += qij * wd[jj]
+                    b[i] += qij * wdd[jj]
+            # hat(W) Q W_d
+            hx = wy * a[2] - wz * a[1]
+            hy = wz * a[0] - wx * a[2]
+            hz = wx * a[1] - wy * a[0]
+            # Lee eq. 10 (e_W = W - Q W_d) and eq. 13
+            tx = -krx * erx - kwx * (wx - a[0]) + gx - jx * (hx - b[0])
+            ty = -kry * ery - kwy * (wy - a[1]) + gy - jy * (hy - b[1])
+            tz = -krz * erz - kwz * (wz - a[2]) + gz - jz * (hz - b[2])
+        if not _finite(command.thrust_n, tx, ty, tz):
             return TorqueCommand(0.0, (0.0, 0.0, 0.0), valid=False)
-        return TorqueCommand(command.thrust_n, (tau[0], tau[1], tau[2]))
+        return TorqueCommand(command.thrust_n, (tx, ty, tz))
 
 
 def build_se3(config: QuadConfig) -> Cascade:

@@ -280,6 +280,8 @@ class PositionReferenceModel:
                 d, dv, da, dj = self._deviation()
                 self._plan(d - jump_p, dv - jump_v, da, dj)
         self._prev = (p_r, v_r, a_r)
+        if self.tau >= self.T:  # no plan running: the raw reference as it is
+            return (p_r, v_r, a_r)
         d, dv, da, _ = self._deviation()
         return (p_r + d, v_r + dv, a_r + da)
 
@@ -360,34 +362,57 @@ class SmcNnPlusPosition:
             dt = 0.0
         self._t_prev = t_s
         alpha, beta, sigma, ki = self.alpha, self.beta, self.sigma, self.ki
+        sat = self._sat
+        antiwindup = self.antiwindup
+        smooth = self.smooth
+        refs = self._ref
+        gamma_a, gamma_b = self.gamma_a, self.gamma_b
+        adapt = dt > 0.0 and (gamma_a is not None or gamma_b is not None)
+        g = self.gains
+        nn_a, leak, lo, hi = g.nn_a, g.leak, g.adapt_min, g.adapt_max
+        fast_fp = self.kind == "tanh" and nn_a == 1.0
         o = [0.0, 0.0, 0.0]
         s_out = [0.0, 0.0, 0.0]
         for i in range(3):
-            if self.smooth:
-                xd, vd, ad = self._ref[i].update(rp[i], rv[i], ra[i], dt, pos[i], vel[i])
+            if smooth:
+                xd, vd, ad = refs[i].update(rp[i], rv[i], ra[i], dt, pos[i], vel[i])
             else:
                 xd, vd, ad = rp[i], rv[i], ra[i]
             e = xd - pos[i]  # eq. 3.3 error, e = x_d - x
             de = vd - vel[i]
-            if ki[i] > 0.0 and dt > 0.0:
-                sat = self._sat[i]
-                if not (self.antiwindup and sat != 0 and sat * e > 0.0):
+            k_i = ki[i]
+            if k_i > 0.0 and dt > 0.0:
+                sa = sat[i]
+                if not (antiwindup and sa != 0 and sa * e > 0.0):
                     sig = sigma[i] + e * dt  # integral of the error
-                    if self.antiwindup:
-                        lim = self.int_max[i] / ki[i]
-                        sig = _clip(sig, -lim, lim)
+                    if antiwindup:
+                        lim = self.int_max[i] / k_i
+                        sig = lim if sig > lim else (-lim if sig < -lim else sig)
                     sigma[i] = sig
             a_i = alpha[i]
-            s = a_i * e + de + ki[i] * sigma[i]  # eq. 3.3 + integral term (section 5.3)
+            s = a_i * e + de + k_i * sigma[i]  # eq. 3.3 + integral term (section 5.3)
             r = _tanh(s)  # reaching law eq. 3.6
-            o[i] = a_i * de + ki[i] * e + ad + beta[i] * r  # eq. 3.13 O_i (+ k_i e)
+            o[i] = a_i * de + k_i * e + ad + beta[i] * r  # eq. 3.13 O_i (+ k_i e)
             s_out[i] = s
-            if dt > 0.0:
-                self._adapt(i, e, s, r, dt)
+            if adapt:
+                # f'(H) with H = s (eq. 3.20); tanh(1 * s) is r already
+                fp = 1.0 - r * r if fast_fp else activation_derivative(s, self.kind, nn_a)
+                if gamma_a is not None:
+                    a0 = self.alpha0[i]
+                    da = gamma_a[i] * e * e * fp - leak * (a_i - a0)  # eq. 3.23-3.24, corrected
+                    new = a_i + dt * da
+                    alpha[i] = lo * a0 if new < lo * a0 else (hi * a0 if new > hi * a0 else new)
+                if gamma_b is not None:
+                    b0 = self.beta0[i]
+                    b_i = beta[i]
+                    db = gamma_b[i] * e * r * fp - leak * (b_i - b0)  # beta by the NN (5.3)
+                    new = b_i + dt * db
+                    beta[i] = lo * b0 if new < lo * b0 else (hi * b0 if new > hi * b0 else new)
         psi_d = reference.yaw_rad
+        gm = self.g_m_s2
         u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(  # eq. 3.16, 3.19
             self.mass_kg,
-            self.g_m_s2,
+            gm,
             o[0],
             o[1],
             o[2],
@@ -396,19 +421,28 @@ class SmcNnPlusPosition:
             self.thrust_min_n,
             self.thrust_max_n,
         )
-        if self.antiwindup and (phi_d != phi_raw or theta_d != theta_raw):
+        tilt_cut = phi_d != phi_raw or theta_d != theta_raw
+        if antiwindup and tilt_cut:
             # tilt limit active: keep the vertical demand (altitude first), eq. 3.18 row 3
-            oz_g = o[2] + self.g_m_s2
-            if oz_g < 0.1 * self.g_m_s2:
-                oz_g = 0.1 * self.g_m_s2
+            oz_g = o[2] + gm
+            if oz_g < 0.1 * gm:
+                oz_g = 0.1 * gm
             u1 = _clip(
                 self.mass_kg * oz_g / (math.cos(phi_d) * math.cos(theta_d)),
                 self.thrust_min_n,
                 self.thrust_max_n,
             )
-        self._mark_saturation(o, u1, phi_d, theta_d, phi_raw, theta_raw, psi_d)
+        # per axis, the sign of the demand the tilt / thrust limits cut off (anti-windup)
+        sat[0] = (1 if o[0] > 0.0 else -1) if tilt_cut else 0
+        sat[1] = (1 if o[1] > 0.0 else -1) if tilt_cut else 0
+        if u1 >= self.thrust_max_n:
+            sat[2] = 1
+        elif u1 <= self.thrust_min_n or o[2] + gm <= 0.1 * gm:
+            sat[2] = -1
+        else:
+            sat[2] = 0
         p, t, dp, dtt, ddp, ddt = self.att_ref.update(t_s, phi_d, theta_d)
-        if self.smooth and self.raw_angles:
+        if smooth and self.raw_angles:
             # the angles themselves go through unfiltered (no lag); the filter supplies
             # only their derivatives (the angles are smooth: smooth reference, smooth law)
             p, t = phi_d, theta_d
@@ -434,43 +468,6 @@ class SmcNnPlusPosition:
             (dp, dtt, reference.yaw_rate_rad_s),
             (ddp, ddt, reference.yaw_acc_rad_s2),
         )
-
-    def _adapt(self, i: int, e: float, s: float, r: float, dt: float) -> None:
-        """NN updates of alpha_i (eq. 3.20-3.25, corrected) and beta_i (section 5.3)."""
-        g = self.gains
-        lo, hi = g.adapt_min, g.adapt_max
-        if self.gamma_a is not None or self.gamma_b is not None:
-            fp = activation_derivative(s, self.kind, g.nn_a)  # f'(H), H = s (eq. 3.20)
-        if self.gamma_a is not None:
-            a0 = self.alpha0[i]
-            da = self.gamma_a[i] * e * e * fp - g.leak * (self.alpha[i] - a0)  # eq. 3.23-3.24
-            self.alpha[i] = _clip(self.alpha[i] + dt * da, lo * a0, hi * a0)
-        if self.gamma_b is not None:
-            b0 = self.beta0[i]
-            db = self.gamma_b[i] * e * r * fp - g.leak * (self.beta[i] - b0)  # beta by the NN
-            self.beta[i] = _clip(self.beta[i] + dt * db, lo * b0, hi * b0)
-
-    def _mark_saturation(
-        self,
-        o: list[float],
-        u1: float,
-        phi_d: float,
-        theta_d: float,
-        phi_raw: float,
-        theta_raw: float,
-        psi_d: float,
-    ) -> None:
-        """Record per axis the sign of the demand that the tilt/thrust limits cut off."""
-        sat = self._sat
-        tilt_cut = phi_d != phi_raw or theta_d != theta_raw
-        sat[0] = (1 if o[0] > 0.0 else -1) if tilt_cut else 0
-        sat[1] = (1 if o[1] > 0.0 else -1) if tilt_cut else 0
-        if u1 >= self.thrust_max_n:
-            sat[2] = 1
-        elif u1 <= self.thrust_min_n or o[2] + self.g_m_s2 <= 0.1 * self.g_m_s2:
-            sat[2] = -1
-        else:
-            sat[2] = 0
 
 
 class SmcNnPlusAttitude:
@@ -513,13 +510,14 @@ class SmcNnPlusAttitude:
             (ixx - iyy) / izz * d[0] * d[1],
         )
         u = [0.0, 0.0, 0.0]
+        alpha, beta, inv_phi = self.alpha, self.beta, self.inv_phi
         for i in range(3):
             de = dref[i] - d[i]
-            a = self.alpha[i]
+            a = alpha[i]
             s = a * e[i] + de  # eq. 3.3 on the attitude
-            k = s * self.inv_phi[i]
+            k = s * inv_phi[i]
             r = -1.0 if k < -1.0 else (1.0 if k > 1.0 else k)  # boundary layer sat(s/Phi)
-            u[i] = a * de + ddref[i] + self.beta[i] * r - coupling[i]  # eq. 3.10-3.12
+            u[i] = a * de + ddref[i] + beta[i] * r - coupling[i]  # eq. 3.10-3.12
         lead = self.lag_s
         prev = self._u_prev
         dt = t_s - self._t_prev

@@ -29,7 +29,6 @@ from autopilot.link.codec import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
-    MAV_CMD_REQUEST_MESSAGE,
     MAV_LANDED_STATE_ON_GROUND,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_IN_PROGRESS,
@@ -356,7 +355,8 @@ class Handover:
                 self._finish(
                     out,
                     code,
-                    f"no telemetry for {ev.age_s:.1f} s while the vehicle was handed to "
+                    (f"{self.abort.reason}: " if self.abort is not None else "")
+                    + f"no telemetry for {ev.age_s:.1f} s while the vehicle was handed to "
                     f"{self.pending_mode_was()} (last seen mode {self.mode or '?'})",
                     now,
                 )
@@ -713,6 +713,3 @@ class Handover:
                 )
             )
             out.append(SendCommand(p.kind, p.arg))
-
-
-_ = MAV_CMD_REQUEST_MESSAGE  # re-exported for the daemon's handshake

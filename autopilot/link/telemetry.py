@@ -165,8 +165,13 @@ class TelemetryState:
         return self.pos is not None and self.att is not None
 
     def age_s(self, now_s: float) -> float:
-        """Seconds since the older of the latest position / attitude arrived (inf if none)."""
-        return now_s - min(self.pos_arrival_s, self.att_arrival_s)
+        """Staleness [s]: time since the older of position / attitude arrived (inf if none),
+        or, if larger, how far the older one lags the newer in telemetry time (a vehicle
+        that keeps sending attitude but no longer position is stale too)."""
+        if self.pos is None or self.att is None:
+            return math.inf
+        arrival = now_s - min(self.pos_arrival_s, self.att_arrival_s)
+        return max(arrival, abs(self.pos.t_boot_s - self.att.t_boot_s))
 
     @property
     def t_boot_s(self) -> float:

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 _RECV_SIZE = 65536
+_SEND_TIMEOUT_S = 1.0  # a TCP peer that stops reading is dropped after this
 
 
 @dataclass(slots=True)
@@ -168,9 +169,7 @@ class TcpServer:
         if self._cli is None:
             return False
         try:
-            self._cli.settimeout(1.0)  # sendall on a non-blocking socket may cut short
-            self._cli.sendall(data)
-            self._cli.setblocking(False)
+            self._cli.sendall(data)  # bounded: the socket has a 1 s timeout
             return True
         except OSError:
             self.counters.send_errors += 1
@@ -188,7 +187,7 @@ class TcpServer:
         if self._cli is not None and self._cli in readable:
             while self._cli is not None:
                 try:
-                    data = self._cli.recv(_RECV_SIZE)
+                    data = self._cli.recv(_RECV_SIZE, socket.MSG_DONTWAIT)
                 except BlockingIOError:
                     break
                 except OSError:
@@ -211,7 +210,7 @@ class TcpServer:
             self.counters.refused_peers += 1
             conn.close()
             return
-        conn.setblocking(False)
+        conn.settimeout(_SEND_TIMEOUT_S)  # sendall waits at most this; reads never wait
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._cli = conn
         self.peer = addr[:2]
@@ -327,7 +326,7 @@ class TcpClient:
                     return False
                 time.sleep(0.05)
                 continue
-            sock.setblocking(False)
+            sock.settimeout(_SEND_TIMEOUT_S)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._sock = sock
             self.counters.connects += 1
@@ -337,9 +336,7 @@ class TcpClient:
         if self._sock is None:
             return False
         try:
-            self._sock.settimeout(1.0)
             self._sock.sendall(data)
-            self._sock.setblocking(False)
             return True
         except OSError:
             self.counters.send_errors += 1
@@ -357,7 +354,7 @@ class TcpClient:
         out: list[bytes] = []
         while readable and self._sock is not None:
             try:
-                data = self._sock.recv(_RECV_SIZE)
+                data = self._sock.recv(_RECV_SIZE, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 break
             except OSError:

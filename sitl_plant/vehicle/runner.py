@@ -26,7 +26,8 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from struct import error as struct_error
 
@@ -57,6 +58,7 @@ from sitl_plant.vehicle.offboard import (
     MAV_TYPE_GENERIC,
     AttitudeTarget,
     OffboardMonitor,
+    OffboardSetpoint,
     parse_set_attitude_target,
 )
 from sitl_plant.vehicle.params import ParamStore, ParamValue, default_param_defs
@@ -109,7 +111,8 @@ class VehicleConfig:
     lockstep_offboard : bool
         Hold the HIL reply until the offboard setpoint answering the telemetry arrives.
     lockstep_deadline_ms : float
-        Sim time the offboard answer may lag behind sim time before the reply is held [ms].
+        Sim-time deadline [ms]: a setpoint echoing telemetry frame t takes effect at
+        t + deadline, and the HIL step at t + deadline waits for it.
     home : (lat_deg, lon_deg, alt_m)
         Local-frame origin (same default as the plant and the estimator).
     max_datagram_bytes : int
@@ -125,7 +128,7 @@ class VehicleConfig:
     attitude_loop: str = "px4"
     ground_truth: bool = False
     lockstep_offboard: bool = False
-    lockstep_deadline_ms: float = 20.0
+    lockstep_deadline_ms: float = 10.0
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     max_datagram_bytes: int = 4096
     max_commands_per_s: int = 200
@@ -152,12 +155,26 @@ def _counter(d: dict[str, int], key: str, n: int = 1) -> None:
 _MSG_HIL_STATE = M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 
 
-def _is_lone_frame(data: bytes, msg_id: int) -> bool:
-    """True if ``data`` is exactly one MAVLink 2 frame of message ``msg_id`` (header peek)."""
-    if len(data) < 12 or data[0] != 0xFD:
-        return False
-    size = 12 + data[1] + (13 if data[2] & 1 else 0)
-    return len(data) == size and (data[7] | data[8] << 8 | data[9] << 16) == msg_id
+def _drop_frames(data: bytes, msg_id: int) -> tuple[bytes, int]:
+    """Remove whole MAVLink 2 frames of ``msg_id`` from a datagram (header peek only).
+
+    Anything that does not parse as a sequence of complete MAVLink 2 frames is returned
+    unchanged, for the real decoder to judge and count.
+    """
+    i, n, dropped = 0, len(data), 0
+    keep: list[bytes] = []
+    while i < n:
+        if n - i < 12 or data[i] != 0xFD:
+            return data, 0
+        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        if i + size > n:
+            return data, 0
+        if data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 == msg_id:
+            dropped += 1
+        else:
+            keep.append(data[i : i + size])
+        i += size
+    return (b"".join(keep), dropped) if dropped else (data, 0)
 
 
 class VirtualPixhawk:
@@ -249,9 +266,12 @@ class VirtualPixhawk:
         self.target: AttitudeTarget | None = None
         self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._last_reply: bytes | None = None
-        self._held: tuple[int, bytes] | None = None
-        self._answered_ms = -math.inf
+        # lockstep-offboard (see _on_hil_sensor): unanswered telemetry frames [ms], echo
+        # setpoints waiting for their effective sim time, the HIL step waiting for them
         self._ls_attached = False
+        self._ls_frames: deque[int] = deque(maxlen=4096)
+        self._ls_queue: deque[tuple[float, OffboardSetpoint]] = deque()
+        self._pending: tuple[int, SensorSample] | None = None
         self._sender_type: dict[tuple[int, int], int] = {}
         self._cmd_window = (-1, 0)
         self._mission_seq_sent = -1
@@ -276,10 +296,15 @@ class VirtualPixhawk:
         HIL_SENSOR id 0, unless held by ``--lockstep-offboard``).
         """
         out = [] if self._hil_greeted else self.hil_greeting()
-        if self.estimator is not None and not stream and _is_lone_frame(data, _MSG_HIL_STATE):
-            # the honest estimator never reads the truth: skip its decode (speed)
-            _counter(self.counts, "hil_state_skipped")
-            return out
+        if self.estimator is not None and not stream:
+            # the honest estimator never reads the truth: skip decoding it (speed)
+            data, n = _drop_frames(data, _MSG_HIL_STATE)
+            if n:
+                _counter(self.counts, "hil_state_skipped", n)
+            if not data:
+                out.extend(self._hil_out)
+                self._hil_out.clear()
+                return out
         res = self._hil_dec.stream(data) if stream else self._hil_dec.datagram(data)
         if res.n_bad:
             _counter(self.counts, "hil_bad_frames", res.n_bad)
@@ -303,9 +328,12 @@ class VirtualPixhawk:
         time_usec, sensor_id, sample = hil_codec.decode_hil_sensor(msg)
         if sensor_id != 0:
             return  # only the primary sensor drives the clock (PX4)
+        if self._pending is not None:  # the plant re-sent the frame we are holding
+            _counter(self.counts, "hil_resent_frames")
+            return
         if self.time_usec is not None and time_usec <= self.time_usec:
             if time_usec == self.time_usec:  # re-sent frame (the plant timed out)
-                if self._held is None and self._last_reply is not None:
+                if self._last_reply is not None:
                     self._hil_out.append(self._last_reply)
                 _counter(self.counts, "hil_resent_frames")
             else:
@@ -313,16 +341,26 @@ class VirtualPixhawk:
             return
         if not all(math.isfinite(v) for v in (*sample.accel_frd_m_s2, *sample.gyro_frd_rad_s)):
             _counter(self.counts, "hil_nonfinite_imu")
+        if self._must_wait(time_usec):
+            # --lockstep-offboard: the answer to a telemetry frame older than the deadline
+            # is missing; the plant waits for our reply, so sim time stands still.
+            self._pending = (time_usec, sample)
+            _counter(self.counts, "lockstep_holds")
+            return
+        self._step(time_usec, sample)
+
+    def _step(self, time_usec: int, sample: SensorSample) -> None:
         self._imu = sample
         if self.estimator is not None:
             self.estimator.update_sensors(sample)
+        # echo setpoints take effect exactly `deadline` after the frame they answer
+        q = self._ls_queue
+        while q and q[0][0] <= time_usec * 1e-6 + 1e-9:
+            t_eff, sp = q.popleft()
+            self.offboard.accept(replace(sp, t_s=t_eff))
         reply = self._control_step(time_usec)
         self._last_reply = reply
-        if self._should_hold():
-            self._held = (time_usec, reply)
-            _counter(self.counts, "lockstep_holds")
-        else:
-            self._hil_out.append(reply)
+        self._hil_out.append(reply)
 
     def _on_hil_gps(self, msg) -> None:
         _, fix = hil_codec.decode_hil_gps(msg)
@@ -383,29 +421,33 @@ class VirtualPixhawk:
             self.attitude_valid = fresh
             self.position_valid = fresh
 
-    def _should_hold(self) -> bool:
-        if not (self.cfg.lockstep_offboard and self._ls_attached) or self.time_usec is None:
+    def _must_wait(self, time_usec: int) -> bool:
+        """Lockstep-offboard: is an answer older than the deadline still missing?"""
+        if not (self.cfg.lockstep_offboard and self._ls_attached) or not self._ls_frames:
             return False
-        return self.time_usec * 1e-3 - self._answered_ms > self.cfg.lockstep_deadline_ms
+        return self._ls_frames[0] + self.cfg.lockstep_deadline_ms <= time_usec * 1e-3 + 1e-6
 
     @property
     def held(self) -> bool:
-        """True while a HIL reply waits for the offboard answer (lockstep-offboard)."""
-        return self._held is not None
+        """True while a HIL step waits for the offboard answer (lockstep-offboard)."""
+        return self._pending is not None
 
     def release_held(self, detach: bool = True) -> list[bytes]:
-        """Give up waiting (the runner's wall-clock timeout); returns the held reply.
+        """Give up waiting (the runner's wall-clock timeout): run the held step now.
 
-        ``detach``: stop holding until the offboard sender answers again.
+        ``detach``: stop waiting until the offboard sender echoes telemetry again.
+        Returns the HIL reply(s) to send.
         """
         if detach:
             self._ls_attached = False
-        if self._held is None:
+            self._ls_frames.clear()
+        if self._pending is None:
             return []
-        _, reply = self._held
-        self._held = None
+        time_usec, sample = self._pending
+        self._pending = None
         _counter(self.counts, "lockstep_releases_timeout")
-        return [reply]
+        self._step(time_usec, sample)
+        return self.drain("hil")
 
     # ================================================================= the loop
     def _readiness(self) -> Readiness:
@@ -576,6 +618,9 @@ class VirtualPixhawk:
         if not any(due_any.values()):
             return
         snap = self._snapshot()
+        if self.cfg.lockstep_offboard and self._ls_attached:
+            if any(M.MAVLINK_MSG_ID_ATTITUDE in ids for ids in due_any.values()):
+                self._ls_frames.append(int(self.time_usec or 0) // 1000)
         built: dict[int, mavlink2.MAVLink_message | None] = {}
         for name, ids in due_any.items():
             ln = self.links[name]
@@ -728,22 +773,39 @@ class VirtualPixhawk:
         if sp is None:
             off.count(reason)
             return
-        off.accept(sp)
-        self._lockstep_answer(sp.time_boot_ms)
+        if not self._lockstep_answer(sp):
+            off.accept(sp)
 
-    def _lockstep_answer(self, time_boot_ms: int) -> None:
+    def _lockstep_answer(self, sp: OffboardSetpoint) -> bool:
+        """Lockstep-offboard: queue an echo setpoint for its effective time; True if queued.
+
+        A setpoint whose ``time_boot_ms`` echoes one of our telemetry frames (within the
+        last 5 s of sim time) answers every frame up to it and takes effect exactly
+        ``lockstep_deadline_ms`` after that frame, whatever the wall-clock timing, which
+        makes runs deterministic. Other setpoints (e.g. MAVSDK's own clock) apply at once.
+        """
         if not self.cfg.lockstep_offboard or self.time_usec is None:
-            return
+            return False
         now_ms = self.time_usec * 1e-3
-        if not now_ms - 5000.0 <= time_boot_ms <= now_ms + 1.0:
-            return  # not an echo of our telemetry (e.g. MAVSDK's own clock)
-        self._answered_ms = max(self._answered_ms, float(time_boot_ms))
-        self._ls_attached = True
-        if self._held is not None:
-            t_held, reply = self._held
-            if t_held * 1e-3 - self._answered_ms <= self.cfg.lockstep_deadline_ms:
-                self._held = None
-                self._hil_out.append(reply)
+        tb = sp.time_boot_ms
+        if not now_ms - 5000.0 <= tb <= now_ms + 1.0:
+            return False
+        if not self._ls_attached:
+            self._ls_attached = True
+            _counter(self.counts, "lockstep_attached")
+        frames = self._ls_frames
+        while frames and frames[0] <= tb:
+            frames.popleft()
+        t_eff = (tb + self.cfg.lockstep_deadline_ms) * 1e-3
+        if t_eff <= self.t_s:  # late (after a timeout release): apply now
+            self.offboard.accept(sp)
+        else:
+            self._ls_queue.append((t_eff, sp))
+        if self._pending is not None and not self._must_wait(self._pending[0]):
+            time_usec, sample = self._pending
+            self._pending = None
+            self._step(time_usec, sample)
+        return True
 
     # ----------------------------------------------------------------- commands
     def _on_command(self, ln: Link, msg, src: tuple[int, int]) -> None:
@@ -926,8 +988,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="hold sim time until the offboard setpoint answering the telemetry arrives",
     )  # fmt: skip
     g.add_argument(
-        "--lockstep-deadline-ms", type=float, default=20.0,
-        help="sim time the offboard answer may lag [ms] (default 20)",
+        "--lockstep-deadline-ms", type=float, default=10.0,
+        help="sim-time latency of an echoed setpoint [ms] (default 10)",
     )  # fmt: skip
     g.add_argument(
         "--lockstep-wall-timeout", type=float, default=0.5,
@@ -935,6 +997,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     g.add_argument("--params-file", type=Path, default=None, help="persist parameters here")
     g.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key file")
+
+
+#: largest telemetry datagram the runner builds (one Ethernet MTU of MAVLink frames)
+MAX_BATCH_BYTES = 1400
+
+
+def _batch(chunks: list[bytes]) -> list[bytes]:
+    """Concatenate whole MAVLink frames into datagrams of at most MAX_BATCH_BYTES."""
+    out: list[bytes] = []
+    cur: list[bytes] = []
+    size = 0
+    for c in chunks:
+        if cur and size + len(c) > MAX_BATCH_BYTES:
+            out.append(b"".join(cur))
+            cur, size = [], 0
+        cur.append(c)
+        size += len(c)
+    if cur:
+        out.append(b"".join(cur))
+    return out
 
 
 def _udp(bind: tuple[str, int]) -> socket.socket:
@@ -1015,11 +1097,16 @@ def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
                 _counter(vp.counts, "hil_send_errors")
 
     def flush_links() -> None:
+        # Like PX4's mavlink module, messages queued in one iteration share datagrams.
         for name, (s, remote) in links.items():
-            for c in vp.drain(name):
-                for dst in {remote, peers[name]} - {None}:
+            chunks = vp.drain(name)
+            if not chunks:
+                continue
+            dsts = [remote] if peers[name] in (None, remote) else [remote, peers[name]]
+            for dgram in _batch(chunks):
+                for dst in dsts:
                     try:
-                        s.sendto(c, dst)  # type: ignore[arg-type]
+                        s.sendto(dgram, dst)
                     except OSError:
                         _counter(vp.counts, "link_send_errors")
 
