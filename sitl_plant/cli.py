@@ -1,40 +1,22 @@
-"""The ``sitl-plant`` console script (the simulated world). Sub-commands live in their modules.
-
-Each sub-command module exposes ``add_parser(subparsers)`` that registers itself and
-sets ``func`` to a ``main(args) -> int``.
-"""
+"""sitl-plant: the bundled simulated world (sim, compare, run, sweep)."""
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
 
-#: sub-command modules, in help order
+from autopilot.cli_dispatch import build_parser, run
+
 SUBCOMMANDS = (
     "sitl_plant.commands.sim",
     "sitl_plant.commands.compare",
     "sitl_plant.commands.run",
+    "sitl_plant.commands.sweep",
 )
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every sub-command that imports cleanly."""
-    parser = argparse.ArgumentParser(prog="sitl-plant", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    for mod in SUBCOMMANDS:
-        try:
-            importlib.import_module(mod).add_parser(sub)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    return run(build_parser("sitl-plant", __doc__.splitlines()[0], SUBCOMMANDS), argv)
 
 
 if __name__ == "__main__":

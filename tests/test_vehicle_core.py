@@ -386,38 +386,101 @@ def test_signing_off_accepts_unsigned():
 
 
 # ------------------------------------------------------------------ lockstep-offboard
-def test_lockstep_offboard_holds_until_the_answer_arrives():
+def _attitude_times(msgs) -> list[int]:
+    return [m.time_boot_ms for m in msgs if m.get_type() == "ATTITUDE"]
+
+
+def test_lockstep_offboard_waits_for_the_answer_to_each_frame():
     vp = make_vehicle(ground_truth=True, lockstep_offboard=True, lockstep_deadline_ms=10)
     gcs = Gcs(vp)
-    rest_feed(vp, 4000, 100)  # not attached yet: free running
+    rest_feed(vp, 4000, 100)  # no echoing sender yet: free running
     assert not vp.held
-    gcs.setpoint(0.0, time_boot_ms=400)  # an echo of telemetry at 400 ms attaches
-    times = []
-    for t in (404000, 408000, 412000):  # a lockstep plant feeds one frame per answer
-        replies = parse_hil(rest_feed(vp, t, 1))
-        times += [m.time_usec for m in replies if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
-    assert times == [404000, 408000]  # 412 ms is more than 10 ms ahead of the answer
-    assert vp.held
-    gcs.setpoint(0.0, time_boot_ms=401)  # an answer to older telemetry is not enough
-    assert vp.drain("hil") == [] and vp.held
-    # the answer to newer telemetry releases the held reply
-    gcs.setpoint(0.0, time_boot_ms=410)
-    (rel,) = parse_hil(vp.drain("hil"))
-    assert rel.time_usec == 412000
-    # a sender that is not echoing sim time (MAVSDK's own clock) never attaches
-    vp2 = make_vehicle(ground_truth=True, lockstep_offboard=True)
-    g2 = Gcs(vp2)
-    rest_feed(vp2, 4000, 10)
-    g2.setpoint(0.0, time_boot_ms=99_000_000)
-    rest_feed(vp2, 44000, 50)
-    assert not vp2.held
-    # the runner's wall timeout releases and detaches
-    gcs.setpoint(0.0, time_boot_ms=412)
-    for t in range(416000, 440000, 4000):
-        rest_feed(vp, t, 1)
-        if vp.held:
+    gcs.poll()
+    gcs.setpoint(0.0, time_boot_ms=400)  # an echo of our telemetry attaches
+    frames, t, replies = [], 404000, []
+    while t < 500000:
+        got = [m for m in parse_hil(rest_feed(vp, t, 1)) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        frames += _attitude_times(gcs.poll())
+        if not got:
             break
+        replies += [m.time_usec for m in got]
+        t += 4000
+    assert vp.held  # a frame went unanswered for the deadline
+    assert frames and frames[0] + 10 <= t * 1e-3 < frames[0] + 14
+    assert replies == list(range(404000, t, 4000))
+    # a re-sent frame while held changes nothing; an answer to the frame releases it
+    assert parse_hil(rest_feed(vp, t, 1)) == []
+    gcs.setpoint(0.0, time_boot_ms=frames[0])
+    (rel,) = [m for m in parse_hil(vp.drain("hil")) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert rel.time_usec == t and not vp.held
+    # the runner's wall-clock timeout runs the step without the answer and detaches
+    t += 4000
+    while not vp.held and t < 600000:
+        rest_feed(vp, t, 1)
+        t += 4000
     assert vp.held
     assert len(vp.release_held(detach=True)) == 1
-    rest_feed(vp, 460000, 10)
+    rest_feed(vp, t, 50)
     assert not vp.held
+
+
+def test_lockstep_offboard_ignores_senders_that_do_not_echo_sim_time():
+    vp = make_vehicle(ground_truth=True, lockstep_offboard=True)
+    gcs = Gcs(vp)
+    rest_feed(vp, 4000, 10)
+    gcs.setpoint(0.3, time_boot_ms=99_000_000)  # e.g. MAVSDK's own clock
+    rest_feed(vp, 44000, 50)
+    assert not vp.held
+    assert vp.offboard.thrust_norm == pytest.approx(0.3)  # applied at once
+
+
+def _lockstep_run(late: bool) -> list[bytes]:
+    """Armed in OFFBOARD; the sender answers every ATTITUDE frame with a thrust that
+    depends on the frame, either at once or only when the vehicle waits for it."""
+    vp = make_vehicle(ground_truth=True, lockstep_offboard=True, lockstep_deadline_ms=10)
+    gcs = Gcs(vp)
+    rest_feed(vp, 4000, 100)
+    gcs.setpoint(0.3, time_boot_ms=400)
+    gcs.command(SET_MODE, 1, 6, 0)
+    out, todo, t = [], [], 404000
+    armed = False
+    while t < 1_400_000:
+        out += rest_feed(vp, t, 1)
+        todo += _attitude_times(gcs.poll())
+        if late:  # answer only the frames the vehicle is waiting for
+            while vp.held:
+                f = todo.pop(0)
+                gcs.setpoint(0.2 + 0.02 * (f % 7), time_boot_ms=f)
+                out += vp.drain("hil")
+        else:
+            for f in todo:
+                gcs.setpoint(0.2 + 0.02 * (f % 7), time_boot_ms=f)
+            todo = []
+            out += vp.drain("hil")
+        if not armed and t > 600000:
+            armed = gcs.command(ARM, 1).result == md.ACCEPTED
+        t += 4000
+    assert armed
+    return [m.get_msgbuf() for m in parse_hil(out) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+
+
+def test_lockstep_offboard_is_deterministic_whatever_the_answer_timing():
+    early, late = _lockstep_run(False), _lockstep_run(True)
+    assert len(early) == len(late) == 250
+    assert early == late
+    assert len(set(early)) > 50  # the thrust really changed the outputs
+
+
+def test_drop_frames_peeks_whole_frames_only():
+    from sitl_plant.vehicle.runner import _drop_frames
+
+    enc = codec.HilEncoder()
+    gt = codec.GroundTruth((0, 0, 0), (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (0, 0, 9.81))
+    state = enc.hil_state_quaternion(4000, gt, 47.0, 8.0, 400.0)
+    sensor = enc.hil_sensor(4000, _sample())
+    assert _drop_frames(state + sensor, 115) == (sensor, 1)
+    assert _drop_frames(sensor, 115) == (sensor, 0)
+    assert _drop_frames(state, 115) == (b"", 1)
+    junk = b"\x01\x02" + state
+    assert _drop_frames(junk, 115) == (junk, 0)  # left to the decoder to count
+    assert _drop_frames(state[:-3], 115) == (state[:-3], 0)
