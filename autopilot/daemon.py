@@ -121,6 +121,23 @@ class FlightResult:
     summary: dict[str, Any]
 
 
+def offboard_quad_config(quad: QuadConfig, attitude_reference: str = "filtered") -> QuadConfig:
+    """The airframe/gains config for a controller that feeds PX4's attitude loop.
+
+    The position loop's attitude-reference shaping exists for the in-process attitude SMC,
+    which needs smooth phi_d, theta_d derivatives (eq. 3.10-3.11). Over MAVLink PX4 runs
+    its own attitude loop, so by default the daemon sends eq. 3.19's angles as they are
+    (``"filtered"``: angles unfiltered, limited to the tilt limit; only the feed-forward
+    derivatives are filtered). The ``"second_order"`` reference filter would put about
+    2/omega_n (~170 ms) of lag in front of PX4's loop; on the thesis step this lag drives
+    x/y into a limit cycle (docs/daemon.md).
+    """
+    if attitude_reference not in ("filtered", "second_order"):
+        raise ValueError("attitude_reference must be 'filtered' or 'second_order'")
+    ar = replace(quad.attitude_reference, method=attitude_reference)
+    return replace(quad, attitude_reference=ar)
+
+
 def mission_end(ref: MissionReference, mission: Mission) -> tuple[float, str]:
     """(mission time [s] at which to hand back, PX4 mode to hand back to).
 
@@ -806,4 +823,4 @@ class Daemon:
         }
 
 
-__all__ = ["Daemon", "DaemonConfig", "FlightResult", "mission_end"]
+__all__ = ["Daemon", "DaemonConfig", "FlightResult", "mission_end", "offboard_quad_config"]

@@ -204,8 +204,11 @@ def main() -> int:
         print(
             f"{mode:7s} {est:12s}: {r['sim_s']:.1f} sim-s in {r['wall_s']:.2f} wall-s = "
             f"{x:.1f}x real time (target >= {TARGET_X:g}x); "
-            + ", ".join(f"{k}={v if not isinstance(v, float) else round(v, 2)}"
-                        for k, v in r.items() if k not in ("sim_s", "wall_s", "x_realtime"))  # fmt: skip
+            + ", ".join(
+                f"{k}={v if not isinstance(v, float) else round(v, 2)}"
+                for k, v in r.items()
+                if k not in ("sim_s", "wall_s", "x_realtime")
+            )  # fmt: skip
         )
     return 0 if worst is not None and worst >= TARGET_X else 1
 

@@ -115,30 +115,20 @@ def test_step_mission_flies_lands_and_logs(flight):
     } <= seen
 
 
-def test_vertical_step_matches_in_process_simulation(flight):
+def test_step_metrics_match_in_process_simulation(flight):
+    """Reaching time within 15 % and steady-state error within 0.01 m of `sitl-plant sim step`,
+    on every axis, for the same controller and gains (ideal sensors, ground truth)."""
     summary = json.loads(flight["fly"].stdout)
     fm = _flight_metrics(flight["log"], summary)
     sim = flight["sim"]["metrics"]
-    z = fm.axes["z"]
-    assert z.reach_s is not None
-    assert abs(z.reach_s - sim["z"]["reach_s"]) <= 0.15 * sim["z"]["reach_s"]
-    assert abs(z.sse_m - sim["z"]["sse_m"]) <= 0.01
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="virtual Pixhawk attitude tracking lags the setpoint by ~250 ms (measured from the "
-    "flight log); x/y settle into a limit cycle instead of reaching the 0.02 m band",
-)
-def test_horizontal_step_matches_in_process_simulation(flight):
-    summary = json.loads(flight["fly"].stdout)
-    fm = _flight_metrics(flight["log"], summary)
-    sim = flight["sim"]["metrics"]
-    for axis in "xy":
-        a = fm.axes[axis]
+    for axis in "xyz":
+        a, s = fm.axes[axis], sim[axis]
         assert a.reach_s is not None, f"{axis} never settles in the 0.02 m band"
-        assert abs(a.reach_s - sim[axis]["reach_s"]) <= 0.15 * sim[axis]["reach_s"]
-        assert abs(a.sse_m - sim[axis]["sse_m"]) <= 0.01
+        assert abs(a.reach_s - s["reach_s"]) <= 0.15 * s["reach_s"], (axis, a.reach_s, s["reach_s"])
+        assert abs(a.sse_m - s["sse_m"]) <= 0.01, (axis, a.sse_m, s["sse_m"])
+    if summary["metrics"] is not None:  # once the metric functions live in autopilot
+        for axis in "xyz":
+            assert summary["metrics"][axis]["reach_s"] == pytest.approx(fm.axes[axis].reach_s)
 
 
 class _Proxy:

@@ -38,7 +38,9 @@ class Client:
         now = time.monotonic()
         if now >= self._next_hb:
             self._next_hb = now + 0.5
-            self.c.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self.c.mav.heartbeat_send(
+                M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            )
         if self.thrust is not None and now >= self._next_sp:
             self._next_sp = now + 0.02  # 50 Hz, as in the reference log
             self.c.mav.set_attitude_target_send(
@@ -115,8 +117,20 @@ def test_pymavlink_end_to_end():
 
         # mission upload, then download: identical
         items = [
-            (k, 6, 16, int(k == 0), 1, 0.0, 1.0, 0.0, math.nan, 473977420 + 90 * k, 85455940,
-             4.0 + k)  # fmt: skip
+            (
+                k,
+                6,
+                16,
+                int(k == 0),
+                1,
+                0.0,
+                1.0,
+                0.0,
+                math.nan,
+                473977420 + 90 * k,
+                85455940,
+                4.0 + k,
+            )  # fmt: skip
             for k in range(3)
         ]
         cl.c.mav.mission_count_send(1, 1, len(items), 0)

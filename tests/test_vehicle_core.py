@@ -442,31 +442,44 @@ def _lockstep_run(late: bool) -> list[bytes]:
     rest_feed(vp, 4000, 100)
     gcs.setpoint(0.3, time_boot_ms=400)
     gcs.command(SET_MODE, 1, 6, 0)
-    out, todo, t = [], [], 404000
+    out, todo, t, seen = [], [], 404000, 0
     armed = False
+
+    def new_frames() -> list[int]:  # every ATTITUDE the sender has received so far
+        nonlocal seen
+        gcs.poll()
+        fresh = _attitude_times(gcs.received[seen:])
+        seen = len(gcs.received)
+        return fresh
+
     while t < 1_400_000:
         out += rest_feed(vp, t, 1)
-        todo += _attitude_times(gcs.poll())
+        todo += new_frames()
         if late:  # answer only the frames the vehicle is waiting for
             while vp.held:
                 f = todo.pop(0)
                 gcs.setpoint(0.2 + 0.02 * (f % 7), time_boot_ms=f)
                 out += vp.drain("hil")
+                todo += new_frames()
         else:
-            for f in todo:
+            while todo:
+                f = todo.pop(0)
                 gcs.setpoint(0.2 + 0.02 * (f % 7), time_boot_ms=f)
-            todo = []
-            out += vp.drain("hil")
+                out += vp.drain("hil")
+                todo += new_frames()
         if not armed and t > 600000:
             armed = gcs.command(ARM, 1).result == md.ACCEPTED
         t += 4000
     assert armed
-    return [m.get_msgbuf() for m in parse_hil(out) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert (vp.counters().get("lockstep_holds", 0) > 0) is late
+    return [
+        bytes(m.get_msgbuf()) for m in parse_hil(out) if m.get_type() == "HIL_ACTUATOR_CONTROLS"
+    ]
 
 
 def test_lockstep_offboard_is_deterministic_whatever_the_answer_timing():
     early, late = _lockstep_run(False), _lockstep_run(True)
-    assert len(early) == len(late) == 250
+    assert len(early) == len(late) == 249  # one reply per frame, 404 ms .. 1396 ms
     assert early == late
     assert len(set(early)) > 50  # the thrust really changed the outputs
 

@@ -187,10 +187,9 @@ class Stack:
                  sensors: str = "ideal", ground_truth: bool = True):  # fmt: skip
         import argparse
 
-        from tests.conftest import free_udp_port
-
         from sitl_plant.hil.transport import UdpClient
         from sitl_plant.vehicle import runner
+        from tests.conftest import free_udp_port
 
         self.hil_port = free_udp_port()
         self.offboard_bind = free_udp_port()

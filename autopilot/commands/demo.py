@@ -154,7 +154,7 @@ def main(args: argparse.Namespace) -> int:
     from autopilot.commands.plot import make_plots
     from autopilot.config import load_quad_config, repo_config_dir
     from autopilot.control.registry import make_controller
-    from autopilot.daemon import Daemon, DaemonConfig
+    from autopilot.daemon import Daemon, DaemonConfig, offboard_quad_config
     from autopilot.link.offboard import ExitCode
     from autopilot.link.transport import Transport
     from autopilot.mission import load_mission
@@ -183,7 +183,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         quad = load_quad_config()
         mission = load_mission(repo_config_dir() / "missions" / "step.yaml")
-        cascade = make_controller(args.controller, quad)
+        cascade = make_controller(args.controller, offboard_quad_config(quad))
         cfg = DaemonConfig(url=f"udpin:127.0.0.1:{daemon_port}", status_interval_s=1.0)
         link = Transport(cfg.url, cfg.own_sysid, 191, tlog_path=out_dir / "flight.tlog")
         daemon = Daemon(cfg, quad, mission, cascade.position, link, args.controller, out_dir, err)

@@ -57,6 +57,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="send roll/pitch body-rate feed-forward (mask 0x04)",
     )
+    p.add_argument(
+        "--attitude-reference",
+        choices=("filtered", "second_order"),
+        default="filtered",
+        help="attitude-reference shaping in front of PX4 (default filtered: eq. 3.19 angles as is)",
+    )
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, help="wait for the vehicle [s]")
     p.set_defaults(func=main)
 
@@ -75,14 +81,14 @@ def build(args: argparse.Namespace):
 
     from autopilot.config import load_quad_config
     from autopilot.control.registry import make_controller
-    from autopilot.daemon import DaemonConfig
+    from autopilot.daemon import DaemonConfig, offboard_quad_config
     from autopilot.link.offboard import HandoverConfig
     from autopilot.mission import load_mission
 
     quad = load_quad_config(args.config, args.set or None)
     mission = load_mission(args.mission)
     name = _controller_name(args, mission)
-    cascade = make_controller(name, quad)
+    cascade = make_controller(name, offboard_quad_config(quad, args.attitude_reference))
     cfg = DaemonConfig(
         url=args.connect,
         sysid=args.sysid,
