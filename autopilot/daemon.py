@@ -251,10 +251,23 @@ class Daemon:
             while self.finish is None:
                 self._step()
         except KeyboardInterrupt:
-            self.signal_received = signal.SIGINT
+            # a second signal (or Ctrl-C outside our handler): ask for the hand-back once
+            # more if it was not sent yet, then exit without waiting for its confirmation
+            if self.signal_received is None:
+                self.signal_received = signal.SIGINT
             self._handle_signal(self.mono())
-            while self.finish is None:
-                self._step()
+            if self.finish is None:
+                code = (
+                    O.ExitCode.SIGTERM
+                    if self.signal_received == signal.SIGTERM
+                    else O.ExitCode.SIGINT
+                )
+                self.stream = O.Stream.OFF
+                self.finish = O.Finish(
+                    code,
+                    f"second signal: exiting now (phase {self.sm.phase.value}, "
+                    f"mode {self.sm.mode})",
+                )
         finally:
             self._restore_signals(old)
         return self._wrap_up()

@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 from autopilot.config import Airframe
 from autopilot.control.allocation import geometry_factors
-from autopilot.frames import euler_zyx_from_quat, quat_from_euler_zyx
+from autopilot.frames import euler_zyx_from_quat, quat_from_euler_zyx, quat_rotate_inverse
 from autopilot.types import ZERO3, Quat, RotorCommand, Vec3, Vec4, VehicleState
 
 #: Default integration step [s].
@@ -294,20 +294,7 @@ def specific_force_flu(params: PlantParams, state: PlantState) -> Vec3:
     g_vec = (0, 0, -g) ENU. Level at rest it reads (0, 0, +g).
     """
     ax, ay, az = state.acc_enu_m_s2
-    az += params.airframe.gravity_m_s2
-    w, x, y, z = state.q_flu_to_enu
-    # R^T a with R from the quaternion (eq. 2.9 equivalent)
-    r00 = 1.0 - 2.0 * (y * y + z * z)
-    r11 = 1.0 - 2.0 * (x * x + z * z)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
-    r01, r10 = 2.0 * (x * y - w * z), 2.0 * (x * y + w * z)
-    r02, r20 = 2.0 * (x * z + w * y), 2.0 * (x * z - w * y)
-    r12, r21 = 2.0 * (y * z - w * x), 2.0 * (y * z + w * x)
-    return (
-        r00 * ax + r10 * ay + r20 * az,
-        r01 * ax + r11 * ay + r21 * az,
-        r02 * ax + r12 * ay + r22 * az,
-    )
+    return quat_rotate_inverse(state.q_flu_to_enu, (ax, ay, az + params.airframe.gravity_m_s2))
 
 
 def available_kernels() -> tuple[str, ...]:

@@ -97,7 +97,8 @@ def reach_time(t_s: np.ndarray, err_m: np.ndarray, t_onset_s: float, band_m: flo
     last = int(outside[-1])
     if last == t.size - 1:
         return None
-    return float(t[last + 1] - t_onset_s)
+    # rounded to 1 ns: the difference of two sample times, not 3.4859999999999998 s
+    return round(float(t[last + 1] - t_onset_s), 9)
 
 
 def axis_metrics(

@@ -33,6 +33,7 @@ from autopilot.config import QuadConfig
 from autopilot.control.allocation import Allocator
 from autopilot.control.base import Cascade
 from autopilot.control.registry import make_controller
+from autopilot.frames import quat_rotate_inverse
 from autopilot.mission.reference import MissionReference
 from autopilot.types import RotorCommand
 from sitl_plant import dynamics
@@ -368,18 +369,11 @@ class _LogBuffers:
 
 
 def _rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """R(q)^T v row by row (ENU -> FLU), q (N, 4) as (w, x, y, z), v (N, 3)."""
+    """R(q)^T v row by row (ENU -> FLU), q (N, 4) as (w, x, y, z), v (N, 3).
+
+    :func:`autopilot.frames.quat_rotate_inverse` applied to whole columns (it is plain
+    arithmetic, so numpy arrays pass through it element-wise).
+    """
     if len(q) == 0:
         return np.zeros((0, 3))
-    w, x, y, z = q.T
-    r = np.empty((len(q), 3, 3))
-    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    r[:, 0, 1] = 2 * (x * y - w * z)
-    r[:, 0, 2] = 2 * (x * z + w * y)
-    r[:, 1, 0] = 2 * (x * y + w * z)
-    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    r[:, 1, 2] = 2 * (y * z - w * x)
-    r[:, 2, 0] = 2 * (x * z - w * y)
-    r[:, 2, 1] = 2 * (y * z + w * x)
-    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return np.einsum("nji,nj->ni", r, v)
+    return np.column_stack(quat_rotate_inverse(tuple(q.T), tuple(v.T)))

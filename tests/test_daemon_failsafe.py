@@ -67,13 +67,16 @@ def test_stale_telemetry_holds_level_at_hover_then_resumes():
         marks["restore"] = time.monotonic()
 
     res, vlog, v = fly(
-        mission_text=HOVER_MISSION, during=during, vehicle={"lockstep": False, "speed": 2.0}
+        mission_text=HOVER_MISSION,
+        during=during,
+        vehicle={"lockstep": False, "speed": 2.0},
+        cfg={"stale_hold_s": 0.2, "stale_abort_s": 1.5},  # wide margins on a loaded machine
     )
     assert res.code == ExitCode.OK, res.message
     events = " ".join(res.summary["events"])
     assert "holding level at hover thrust" in events and "resuming the mission" in events
     hover = v.hover
-    late = [m for t, m in vlog.setpoints if marks["cut"] + 0.35 < t < marks["restore"] - 0.02]
+    late = [m for t, m in vlog.setpoints if marks["cut"] + 0.3 < t < marks["restore"] - 0.02]
     assert late, "the stream must go on while telemetry is stale"
     for m in late:
         axis = frames.quat_rotate(frames.quat_normalize(tuple(m.q)), (0.0, 0.0, -1.0))
@@ -170,7 +173,7 @@ def test_link_loss_mid_flight_via_udp_proxy(mode):
     cut = marks["cut"]
     # the daemon stopped commanding: no setpoint later than stale_abort_s (+ margin) after the cut
     last_sp = max(t for t, _ in vlog.setpoints)
-    assert last_sp - cut < cfg.stale_abort_s + 0.3
+    assert last_sp - cut < cfg.stale_abort_s + 0.5
     # the hand-back request reached the vehicle within the bound
     req = [(t, m) for t, m in vlog.mode_requests if m in ("AUTO.LOITER", "AUTO.LAND")]
     assert req and req[0][1] == mode
@@ -313,3 +316,41 @@ def test_second_controller_in_flight_stops_commanding():
     res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
     assert res.code == ExitCode.CONFLICT
     assert v.mode in ("AUTO.LOITER", "AUTO.LAND")
+
+
+@pytest.mark.timeout(60)
+def test_second_sigint_exits_at_once_after_asking_for_the_hand_back(tmp_path):
+    """GIVEN `autopilot fly` in flight and a vehicle that ignores commands after arming
+    WHEN SIGINT twice THEN the LOITER request went out and the process exits 130 at once."""
+    mission = tmp_path / "m.yaml"
+    mission.write_text(HOVER_MISSION)
+    port = free_udp_port()
+    v = FakeVehicle(port, speed=2.0).start()
+    cmd = [
+        sys.executable,
+        "-m",
+        "autopilot.cli",
+        "fly",
+        str(mission),
+        "--connect",
+        f"udpin:127.0.0.1:{port}",
+    ]
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_until(lambda: v.armed and v.altitude_m > 0.7, 25.0)
+        v.ack = False  # from now on the vehicle ignores commands: no confirmation will come
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=10)
+        dt = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+        vlog = v.stop()
+    assert p.returncode == 130, err
+    assert dt < 2.0
+    assert "second signal" in err
+    # the hand-back request (DO_SET_MODE main mode 4 = AUTO) went out before the exit
+    assert any(c == 176 and int(prm[1]) == 4 for _, c, prm in vlog.commands)

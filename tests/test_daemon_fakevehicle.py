@@ -47,6 +47,7 @@ class VehicleLog:
     max_sp_tilt_rad: float = 0.0
     mode_requests: list = field(default_factory=list)  # (sim_t, mode name)
     telemetry_times: list = field(default_factory=list)  # wall time of each frame sent
+    telemetry_ms: list = field(default_factory=list)  # its time_boot_ms
 
 
 class FakeVehicle:
@@ -95,6 +96,7 @@ class FakeVehicle:
         signing_key: bytes | None = None,
         start_armed: bool = False,
         wind_acc_ned: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        precise: bool = False,
     ):
         self.quad = load_quad_config(CONFIG / "quad_thesis.yaml")
         af = self.quad.airframe
@@ -121,6 +123,7 @@ class FakeVehicle:
         self.foreign_setpoints, self.send_heartbeat = foreign_setpoints, heartbeat
         self.log = VehicleLog()
         self.wind = wind_acc_ned
+        self.precise = precise  # spin the last 1.5 ms of each frame (benchmarks)
         # vehicle state (NED)
         self.t = 0.0
         self.pos = [0.0, 0.0, 0.0]
@@ -141,12 +144,20 @@ class FakeVehicle:
 
     # ------------------------------------------------------------------ control
     def start(self) -> FakeVehicle:
+        if self.precise:
+            import collections
+
+            self._rx_queue: collections.deque = collections.deque()
+            self._rx_thread = threading.Thread(target=self._rx_loop, daemon=True)
+            self._rx_thread.start()
         self._thread.start()
         return self
 
     def stop(self) -> VehicleLog:
         self._stop.set()
         self._thread.join(5.0)
+        if self.precise:
+            self._rx_thread.join(2.0)
         self.sock.close()
         return self.log
 
@@ -193,10 +204,10 @@ class FakeVehicle:
                 )
             )
 
-    def _on_msg(self, msg) -> None:
+    def _on_msg(self, msg, t_rx: float | None = None) -> None:
         t = msg.get_type()
         if t == "SET_ATTITUDE_TARGET":
-            self.log.setpoints.append((time.monotonic(), msg))
+            self.log.setpoints.append((time.monotonic() if t_rx is None else t_rx, msg))
             self.log.setpoint_from.add((msg.get_srcSystem(), msg.get_srcComponent()))
             vals = list(msg.q) + [msg.thrust]
             if (
@@ -277,6 +288,13 @@ class FakeVehicle:
         return self._ack(cmd, 3, msg)
 
     def _recv_all(self) -> None:
+        if self.precise:
+            while self._rx_queue:
+                t_rx, data = self._rx_queue.popleft()
+                for m in self.mav.parse_buffer(data) or []:
+                    if m.get_type() != "BAD_DATA":
+                        self._on_msg(m, t_rx)
+            return
         while True:
             try:
                 data, _ = self.sock.recvfrom(65535)
@@ -285,6 +303,19 @@ class FakeVehicle:
             for m in self.mav.parse_buffer(data) or []:
                 if m.get_type() != "BAD_DATA":
                     self._on_msg(m)
+
+    def _rx_loop(self) -> None:
+        """precise mode: timestamp every datagram the moment it arrives."""
+        import select
+
+        while not self._stop.is_set():
+            try:
+                r, _, _ = select.select([self.sock], [], [], 0.05)
+                if r:
+                    data, _ = self.sock.recvfrom(65535)
+                    self._rx_queue.append((time.monotonic(), data))
+            except (BlockingIOError, OSError, ValueError):
+                continue
 
     # ------------------------------------------------------------------ physics
     def _physics(self, dt: float) -> None:
@@ -330,6 +361,7 @@ class FakeVehicle:
     def _telemetry(self, frame: int) -> None:
         ms = int(round(self.t * 1000))
         self.log.telemetry_times.append(time.monotonic())
+        self.log.telemetry_ms.append(ms)
         att = mavlink2.MAVLink_attitude_quaternion_message(ms, *self.q, 0.0, 0.0, 0.0, [0.0] * 4)
         lpn = mavlink2.MAVLink_local_position_ned_message(ms, *self.pos, *self.vel)
         if self.synced:
@@ -390,9 +422,10 @@ class FakeVehicle:
             else:
                 wall_next += dt / self.speed
                 delay = wall_next - time.monotonic()
-                if delay > 0.0015:
-                    time.sleep(delay - 0.0015)
-                while time.monotonic() < wall_next:  # spin the last 1.5 ms: precise frames
+                spin = 0.0015 if self.precise else 0.0
+                if delay > spin:
+                    time.sleep(delay - spin)
+                while self.precise and time.monotonic() < wall_next:  # precise frame times
                     self._recv_all()
                 if delay < -0.05:
                     wall_next = time.monotonic()

@@ -70,3 +70,12 @@ def test_flight_metrics_tilt_is_max_abs_roll_pitch():
     fm = flight_metrics(t, z, z, euler, z, 0.5, (0.0, 0.0, 0.0))
     assert fm.max_tilt_deg == pytest.approx(7.0)
     assert set(fm.axes) == {"x", "y", "z"} and set(fm.chattering) == {"U2", "U3", "U4"}
+
+
+def test_reach_time_is_a_clean_number_of_samples():
+    # 1 ms samples: the reach is a whole number of milliseconds (for the table and JSON),
+    # not the rounding noise of a difference of two sample times
+    t = np.arange(6000) * 0.001
+    err = np.where(t < 4.486, 0.5, 0.0)
+    r = reach_time(t, err, 1.0, 0.02)
+    assert r == 3.486 and repr(r) == "3.486"

@@ -8,6 +8,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from autopilot import frames
 from autopilot.cli import main as cli_main
@@ -23,6 +25,7 @@ from autopilot.mission.mavlink_items import (
     ItemsError,
     MissionItemInt,
     f32,
+    f32_shortest,
     items_equivalent,
     items_to_mission,
     mission_to_items,
@@ -166,6 +169,30 @@ def test_yaml_float_formatting_survives_reload():
     m2 = replace(m, defaults=replace(m.defaults, acceptance_radius_m=1e-05, yaw_deg=1e16))
     again = load_mission_text(mission_to_yaml(m2), "f.yaml")
     assert again.defaults.acceptance_radius_m == 1e-05 and again.defaults.yaw_deg == 1e16
+
+
+def test_decoded_float32_fields_read_as_written():
+    # MAVLink carries params and z as float32: 0.2 arrives as 0.20000000298023224. The
+    # decoder writes the shortest decimal with the same float32 back (a survey goto with a
+    # 2 m/s speed and the step's 0.2 m acceptance radius and hold times).
+    for name in ("step", "survey"):
+        m = _load(name)
+        items = mission_to_items(m)
+        back = items_to_mission(items, HOME, m.frame, name=name)
+        assert back.defaults.acceptance_radius_m == m.defaults.acceptance_radius_m
+        assert back.defaults.cruise_speed_m_s == m.defaults.cruise_speed_m_s
+        text = mission_to_yaml(back)
+        assert "0000000" not in text and "9999999" not in text, text
+        assert mission_to_items(back) == items  # bit for bit the same records again
+    assert f32_shortest(float("nan")) != f32_shortest(float("nan"))
+    assert f32_shortest(math.inf) == math.inf and f32_shortest(1e300) == 1e300
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False, width=32))
+def test_f32_shortest_keeps_the_float32(v):
+    s = f32_shortest(v)
+    assert f32(s) == f32(v)
+    assert len(repr(s)) <= len(repr(f32(v)))
 
 
 # --------------------------------------------------------------------------- QGC

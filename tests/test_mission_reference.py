@@ -6,7 +6,6 @@ import math
 from pathlib import Path
 
 import pytest
-import yaml
 
 from autopilot import frames
 from autopilot.mission import MissionReference, load_mission, load_mission_text
@@ -189,20 +188,10 @@ def test_airborne_needs_start_and_sample_rejects_nonfinite():
 
 def test_track_scenario_names_track_mission():
     """The `track` scenario and track.yaml give identical references (by construction)."""
-    scen = REPO / "config" / "scenarios" / "track.yaml"
-    if not scen.exists():
-        pytest.skip("config/scenarios/track.yaml (engineer B) not there yet")
-    try:
-        from sitl_plant.scenario import load_scenario
-    except ImportError:
-        load_scenario = None
-    if load_scenario is not None:
-        sc = load_scenario(str(scen))
-        path, mission = Path(sc.mission_path).resolve(), sc.mission
-    else:
-        name = yaml.safe_load(scen.read_text()).get("mission")
-        path = (MISSIONS / f"{name}.yaml").resolve()
-        mission = load_mission(path)
+    from sitl_plant.scenario import load_scenario
+
+    sc = load_scenario(str(REPO / "config" / "scenarios" / "track.yaml"))
+    path, mission = Path(sc.mission_path).resolve(), sc.mission
     assert path == (MISSIONS / "track.yaml").resolve()
     a = MissionReference(mission)
     b = MissionReference(load_mission(MISSIONS / "track.yaml"))

@@ -571,6 +571,58 @@ CASES = {
             ),
         ],
     ),
+    # the controller and its gain overrides (defaults.controller) are validated too
+    "unknown_controller.yaml": (
+        False,
+        [
+            (
+                5,
+                22,
+                "defaults.controller.name",
+                "expected one of 'smc', 'smc-nn', 'pid', 'se3', 'smc-nn-plus', got 'lqr'",
+            ),
+        ],
+    ),
+    "unknown_gain_key.yaml": (
+        False,
+        [
+            (
+                7,
+                13,
+                "defaults.controller.gains.smc.x.alpah",
+                "unknown gain key of 'smc.x'; did you mean 'alpha'? (allowed: alpha, beta)",
+            ),
+            (
+                7,
+                31,
+                "defaults.controller.gains.nn.gamma",
+                "'nn.gamma' is not a single number; expected a path to a number",
+            ),
+            (
+                7,
+                46,
+                "defaults.controller.gains.smc.x.alpha.more",
+                "'smc.x.alpha' has no key 'more'; expected a path to a number",
+            ),
+        ],
+    ),
+    "gain_out_of_range.yaml": (  # extra_gains.se3.kp_x is free: left to the controller
+        False,
+        [
+            (
+                8,
+                19,
+                "defaults.controller.gains.smc.z.beta",
+                "expected a value greater than 0.0, got -1.0",
+            ),
+            (
+                9,
+                28,
+                "defaults.controller.gains.limits.tilt_max_deg",
+                "expected a value less than 80.0, got 85.0",
+            ),
+        ],
+    ),
 }
 
 
@@ -671,6 +723,14 @@ def test_cli_validate_exit_codes(tmp_path, capsys):
     assert err[0].startswith(f"{BAD / 'multiple_errors.yaml'}:6:5: items[0]: ")
     assert cli_main(["mission", "validate", str(BAD / "not_utf8.yaml")]) == 2
     assert cli_main(["mission", "validate", str(tmp_path / "missing.yaml")]) == 2
+    capsys.readouterr()
+    # the configured maximum speed: survey.yaml has a 2 m/s goto
+    survey = str(MISSIONS / "survey.yaml")
+    assert cli_main(["mission", "validate", survey, "--max-speed", "2.0"]) == 0
+    capsys.readouterr()
+    assert cli_main(["mission", "validate", survey, "--max-speed", "1.8"]) == 1
+    err = capsys.readouterr().err
+    assert f"{survey}:28:" in err and "expected at most 1.8 m/s" in err
 
 
 def test_cli_validate_console_script():

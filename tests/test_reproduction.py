@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from sitl_plant.scenario import load_scenario
+from sitl_plant.scenario import load_scenario, scenario_names
 from sitl_plant.simulate import simulate
 
 TABLE_4_3_SMC_NN_REACH_S = {"x": 4.750, "y": 4.328, "z": 3.240}
@@ -48,7 +48,14 @@ def test_plain_smc_is_much_slower(step_runs, axis):
     assert smc is not None and smc >= 2.5 * nn
 
 
-@pytest.mark.parametrize("scenario", ["step", "track", "step-mass120", "step-wind", "step-gust"])
+THESIS_SCENARIOS = ("step", "track", "step-mass120", "step-wind", "step-gust")
+
+
+def test_every_issue_scenario_is_shipped():
+    assert set(THESIS_SCENARIOS) <= set(scenario_names())
+
+
+@pytest.mark.parametrize("scenario", scenario_names())
 def test_pid_is_stable_on_every_scenario(quad_config, scenario):
     r = simulate(load_scenario(scenario), quad_config, "pid")
     assert r.status == "ok"
@@ -79,3 +86,22 @@ def test_adaptation_does_not_depend_on_control_rate(quad_config, step_runs):
         assert slow.metrics.axes[axis].reach_s == pytest.approx(
             fast.metrics.axes[axis].reach_s, abs=0.02
         )
+
+
+def test_printed_nn_update_shrinks_alpha_and_never_reaches(quad_config, step_runs):
+    # docs/results.md: eq. 3.25 as printed drives alpha_x, alpha_y down to their lower
+    # bound, so x and y are still far off after the 25 s hold; the corrected rule raises
+    # alpha and reaches (the reason the corrected rule is the default).
+    import dataclasses
+
+    nn = dataclasses.replace(quad_config.nn, update="printed")
+    printed = simulate(load_scenario("step"), dataclasses.replace(quad_config, nn=nn), "smc-nn")
+    assert printed.status == "ok"
+    internals = printed.log.internals
+    corrected = step_runs["smc-nn"].log.internals
+    for i, axis in enumerate(("x", "y")):
+        alpha = internals[f"alpha_{axis}"]
+        assert alpha[-1] == pytest.approx(quad_config.nn.alpha_min[i])
+        assert alpha[-1] < alpha[0] and corrected[f"alpha_{axis}"][-1] > alpha[0]
+        assert printed.metrics.axes[axis].reach_s is None
+        assert printed.metrics.axes[axis].sse_m > 0.1

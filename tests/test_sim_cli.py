@@ -31,6 +31,9 @@ def test_sim_json_is_one_object_with_the_schema(capsys):
     assert set(obj["metrics"]) == {"x", "y", "z"}
     for axis in obj["metrics"].values():
         assert set(axis) == {"reach_s", "overshoot_pct", "sse_m", "rms_m"}
+        assert all(v is None or isinstance(v, float) for v in axis.values())
+        assert isinstance(axis["sse_m"], float) and isinstance(axis["rms_m"], float)
+    assert isinstance(obj["max_tilt_deg"], float) and 0.0 < obj["max_tilt_deg"] < 12.0
     # 2 s after the step plain SMC has not reached x: reach_s is null
     assert obj["metrics"]["x"]["reach_s"] is None
     assert set(obj["chattering"]) == {"U2", "U3", "U4"}
@@ -88,19 +91,57 @@ def test_compare_prints_one_table(capsys):
         assert name in header
 
 
+#: Every figure ``--plot`` promises (docs/results.md): Figs 4.2-4.11, 4.15-4.16 (4.12-4.14
+#: are 4.4-4.6 on ``track``) and the attitude-reference comparison.
+FIGURES = (
+    "fig4_02_x_tanh_sigmoid.png",
+    "fig4_03_y_tanh_sigmoid.png",
+    "fig4_04_x.png",
+    "fig4_05_y.png",
+    "fig4_06_z.png",
+    "fig4_07_euler.png",
+    "fig4_08_body_velocity.png",
+    "fig4_09_body_rates.png",
+    "fig4_10_controls.png",
+    "fig4_11_alpha.png",
+    "fig4_15_path_3d.png",
+    "fig4_16_path_lateral.png",
+    "attitude_reference.png",
+)
+
+
 def test_sim_plot_writes_figures(tmp_path, capsys):
-    assert main(["sim", "step", "--plot", str(tmp_path), *SHORT]) == 0
-    names = {p.name for p in tmp_path.glob("*.png")}
-    for n in (
-        "fig4_02_x_tanh_sigmoid.png",
-        "fig4_04_x.png",
-        "fig4_06_z.png",
-        "fig4_07_euler.png",
-        "fig4_10_controls.png",
-        "fig4_11_alpha.png",
-        "fig4_15_path_3d.png",
-        "fig4_16_path_lateral.png",
-        "attitude_reference.png",
-    ):
-        assert n in names
-    assert "wrote" in capsys.readouterr().err
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    assert main(["sim", "step", "--plot", str(tmp_path), "--json", *SHORT]) == 0
+    out, err = capsys.readouterr()
+    json.loads(out)  # --plot keeps stdout one JSON object
+    assert {p.name for p in tmp_path.glob("*.png")} == set(FIGURES)
+    for name in FIGURES:
+        img = mpimg.imread(tmp_path / name)  # a decodable PNG ...
+        assert img.shape[0] > 300 and img.shape[1] > 500, name
+        assert float(np.std(img[..., :3])) > 0.01, name  # ... that is not blank
+    assert f"wrote {len(FIGURES)} figures" in err
+
+
+def test_compare_json_has_one_result_per_controller(capsys):
+    assert main(["compare", "step", "--json", *SHORT]) in (0, 1)
+    out = capsys.readouterr().out
+    obj = json.loads(out)
+    assert out.strip().count("\n") == 0 and obj["scenario"] == "step"
+    by_name = {r["controller"]: r for r in obj["results"]}
+    for name in ("smc", "smc-nn", "pid"):
+        r = by_name[name]
+        assert r["status"] == "ok" and set(r["metrics"]) == {"x", "y", "z"}
+        assert isinstance(r["max_tilt_deg"], float) and set(r["chattering"]) == {"U2", "U3", "U4"}
+
+
+def test_unflyable_scenario_is_a_clear_error_not_a_traceback(capsys, tmp_path):
+    # a global mission without home (and without a step/path onset) cannot be simulated
+    p = tmp_path / "gs.yaml"
+    p.write_text("name: gs\nmission: global_square\nduration_s: 2.0\n")
+    for cmd in ("sim", "compare"):
+        assert main([cmd, str(p)]) == 2
+        err = capsys.readouterr().err
+        assert f"sitl-plant {cmd}: cannot fly scenario 'gs': " in err and "home" in err

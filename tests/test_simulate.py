@@ -9,6 +9,7 @@ import pytest
 
 from autopilot.control.base import Cascade
 from autopilot.control.smc import SmcAttitudeController
+from autopilot.frames import quat_to_rotation
 from autopilot.types import AttitudeCommand
 from autopilot.yamlio import ConfigError
 from sitl_plant.scenario import build_environment, load_scenario, scenario_names, with_world
@@ -28,23 +29,42 @@ def test_shipped_scenarios_load():
         assert s.mission.items and s.duration_s > s.lead_s
 
 
-def test_scenario_errors_name_file_and_key(tmp_path):
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (  # unknown key in the world, with a did-you-mean
+            "name: x\nmission: step\nduration_s: 5\nworld:\n  mass_scael: 1.2\n",
+            r"bad.yaml:5:3: world.mass_scael: unknown key; did you mean 'mass_scale'",
+        ),
+        (  # unknown top-level key
+            "name: x\nmission: step\nduration_s: 5\ncontroler: pid\n",
+            r"bad.yaml:4:1: controler: unknown key.*controller",
+        ),
+        ("name: x\nmission: step\n", r"bad.yaml:1:1: duration_s: .*missing"),
+        (
+            "name: x\nduration_s: 5\nmission: nosuch\n",
+            r"bad.yaml:3:10: mission: no mission 'nosuch'",
+        ),
+        (
+            "name: x\nmission: step\nduration_s: 5\ncontroller: lqr\n",
+            r"bad.yaml:4:13: controller: expected one of",
+        ),
+        (
+            "name: x\nmission: step\nduration_s: -5\n",
+            r"bad.yaml:3:13: duration_s: expected a value greater than 0",
+        ),
+    ],
+)
+def test_scenario_errors_name_file_line_and_key(tmp_path, text, expected):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("name: x\nmission: step\nduration_s: 5\nworld:\n  mass_scael: 1.2\n")
-    with pytest.raises(ConfigError) as ei:
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match=expected):
         load_scenario(str(bad))
-    msg = str(ei.value)
-    assert "bad.yaml:5:3" in msg and "world.mass_scael" in msg and "mass_scale" in msg
-    with pytest.raises(FileNotFoundError):
+
+
+def test_unknown_scenario_name():
+    with pytest.raises(FileNotFoundError, match="known names: .*step"):
         load_scenario("no-such-scenario")
-    nomission = tmp_path / "nomission.yaml"
-    nomission.write_text("name: x\nduration_s: 5\nmission: nosuch\n")
-    with pytest.raises(ConfigError, match=r"nomission.yaml:3:10: mission: no mission 'nosuch'"):
-        load_scenario(str(nomission))
-    badctrl = tmp_path / "badctrl.yaml"
-    badctrl.write_text("name: x\nmission: step\nduration_s: 5\ncontroller: lqr\n")
-    with pytest.raises(ConfigError, match=r"badctrl.yaml:4:13: controller: expected one of"):
-        load_scenario(str(badctrl))
 
 
 def test_run_ok_log_and_metrics(quad_config, short_step):
@@ -62,10 +82,13 @@ def test_run_ok_log_and_metrics(quad_config, short_step):
     assert lg.pos_enu_m[0] == pytest.approx((0.0, 0.0, 2.0))
     assert lg.ref_pos_enu_m[-1] == pytest.approx((1.0, 1.0, 5.0))
     assert r.metrics is not None and r.metrics.max_tilt_deg <= 12.5
-    # body velocity is R^T v
+    # body velocity is R^T v (Fig. 4.8), row by row
     assert np.linalg.norm(lg.vel_flu_m_s, axis=1) == pytest.approx(
         np.linalg.norm(lg.vel_enu_m_s, axis=1), rel=1e-9, abs=1e-12
     )
+    for k in (0, n // 4, n // 2, n - 1):
+        rot = np.array(quat_to_rotation(tuple(lg.q_flu_to_enu[k])))
+        assert lg.vel_flu_m_s[k] == pytest.approx(rot.T @ lg.vel_enu_m_s[k], abs=1e-12)
 
 
 @pytest.mark.parametrize("controller", ["smc", "smc-nn", "pid"])

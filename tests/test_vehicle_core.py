@@ -11,6 +11,8 @@ import math
 import struct
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
 
 from sitl_plant.hil import codec
@@ -229,6 +231,19 @@ def test_capabilities_request_message_and_message_interval():
     rest_feed(vp, 404000, 250)  # 1 s
     n_att = len([m for m in gcs.poll() if m.get_type() == "ATTITUDE"])
     assert 4 <= n_att <= 6  # 5 Hz now instead of 100
+
+
+def test_home_position_sent_at_once_when_set_and_on_arming():
+    vp = make_vehicle(ground_truth=True)
+    gcs = Gcs(vp)
+    rest_feed(vp, 4000, 3)
+    assert [m for m in gcs.poll() if m.get_type() == "HOME_POSITION"]  # first fix
+    rest_feed(vp, 16000, 50)
+    gcs.poll()
+    assert gcs.command(ARM, 1).result == md.ACCEPTED
+    rest_feed(vp, 216000, 1)
+    (home,) = [m for m in gcs.poll() if m.get_type() == "HOME_POSITION"]
+    assert home.latitude == 473977420 and home.altitude == 488000
 
 
 def test_telemetry_rates_over_one_second():
@@ -497,3 +512,39 @@ def test_drop_frames_peeks_whole_frames_only():
     junk = b"\x01\x02" + state
     assert _drop_frames(junk, 115) == (junk, 0)  # left to the decoder to count
     assert _drop_frames(state[:-3], 115) == (state[:-3], 0)
+
+
+_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    cmds=st.lists(
+        st.tuples(
+            st.sampled_from([400, 176, 22, 21, 20, 300, 224, 511, 510, 512, 520, 179, 0, 65535]),
+            st.lists(_FLOATS, min_size=7, max_size=7),
+        ),
+        max_size=6,
+    ),
+    junk=st.binary(max_size=300),
+)
+def test_fuzzed_commands_and_bytes_never_break_the_vehicle(cmds, junk):
+    vp, gcs = booted()
+    gcs.send_raw(junk)
+    for cmd, p in cmds:
+        gcs.send(gcs.mav.command_long_encode(1, 1, cmd, 0, *p))
+        gcs.send(gcs.mav.command_int_encode(1, 1, 0, cmd, 0, 0, *p[:4], 0, 0, p[6]))
+    acts = [
+        m for m in parse_hil(rest_feed(vp, 404000, 3)) if m.get_type() == "HIL_ACTUATOR_CONTROLS"
+    ]
+    assert len(acts) == 3
+    assert all(math.isfinite(u) and 0.0 <= u <= 1.0 for a in acts for u in a.controls)
+    assert "message_errors" not in vp.counters()
+
+
+def test_a_simulator_restarting_from_zero_restarts_the_clock():
+    vp = make_vehicle(ground_truth=True)
+    rest_feed(vp, 4000, 500)  # to 2 s
+    acts = [m for m in parse_hil(rest_feed(vp, 4000, 3)) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    assert [a.time_usec for a in acts] == [4000, 8000, 12000]
+    assert vp.counters()["hil_clock_restarts"] == 1

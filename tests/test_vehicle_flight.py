@@ -199,3 +199,40 @@ def test_honest_estimator_flies_offboard_with_default_noise():
     f.run_until(None, 3.0)
     assert f.truth.pos_enu_m[2] > 1.0
     assert max(err) < 0.5
+
+
+def test_honest_estimator_within_0p3_m_and_1_deg_over_a_60_s_flight():
+    # GIVEN the default sensor noise and the honest estimator (no truth)
+    vp, f, gcs = _boot(sensors="default")
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"MIS_TAKEOFF_ALT", 5.0, 9))
+    pos_err, att_err = [], []
+
+    def track(f):
+        pos_err.append(math.dist(vp.state.pos_enu_m, f.truth.pos_enu_m))
+        dot = abs(sum(a * b for a, b in zip(vp.state.q_flu_to_enu, f.truth.q_flu_to_enu,
+                                            strict=True)))  # fmt: skip
+        att_err.append(math.degrees(2.0 * math.acos(min(1.0, dot))))
+
+    # WHEN it takes off, loiters, then flies 20 s of rolling/pitching OFFBOARD setpoints
+    assert gcs.command(ARM, 1).result == md.ACCEPTED
+    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, *[math.nan] * 4).result == 0
+    f.hooks.append(track)
+    f.run_until(None, 38.0)
+    hover = vp.params["MPC_THR_HOVER"]
+
+    def wobble(f):
+        if round(f.t * 250) % 5 == 0:
+            phi = math.radians(6.0) * math.sin(1.3 * f.t)
+            theta = math.radians(6.0) * math.cos(0.9 * f.t)
+            q = q_flu_enu_to_frd_ned(quat_from_euler_zyx(phi, theta, 0.0))
+            gcs.setpoint(hover / (math.cos(phi) * math.cos(theta)), q=q)
+
+    f.hooks.append(wobble)
+    f.run_until(None, 0.3)
+    assert gcs.command(SET_MODE, 1, 6, 0).result == md.ACCEPTED
+    f.run_until(None, 21.7)
+    # THEN the estimate stays within 0.3 m and 1 deg of the truth for the whole 60 s
+    assert len(pos_err) >= 14_900
+    assert max(pos_err) < 0.3
+    assert max(att_err) < 1.0
+    assert f.truth.pos_enu_m[2] > 2.0  # still flying

@@ -63,6 +63,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="filtered",
         help="attitude-reference shaping in front of PX4 (default filtered: eq. 3.19 angles as is)",
     )
+    p.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE); 0 = normal",
+    )
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, help="wait for the vehicle [s]")
     p.set_defaults(func=main)
 
@@ -138,6 +145,8 @@ def main(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         print(f"autopilot fly: cannot open {cfg.url}: {exc}", file=err)
         return int(ExitCode.NO_VEHICLE)
+    if args.realtime_priority:
+        _set_realtime(args.realtime_priority, err)
     try:
         daemon = Daemon(cfg, quad, mission, cascade.position, link, name, log_dir, err)
         result = daemon.run()
@@ -146,6 +155,19 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(_clean(result.summary)))
     return int(result.code)
+
+
+def _set_realtime(priority: int, err) -> bool:
+    """Ask for SCHED_FIFO (the latency figures in docs/daemon.md); warn if refused."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, min(99, priority))))
+    except (AttributeError, OSError, ValueError) as exc:
+        print(f"autopilot fly: SCHED_FIFO {priority} refused ({exc}); running normally", file=err)
+        return False
+    print(f"autopilot fly: running under SCHED_FIFO priority {priority}", file=err)
+    return True
 
 
 def _clean(o):

@@ -25,15 +25,11 @@ import math
 
 from autopilot.config import QuadConfig
 from autopilot.control.base import Cascade
-from autopilot.control.smc import thrust_and_tilt
+from autopilot.control.smc import _finite_or, nominal_limits, thrust_and_tilt
 from autopilot.frames import euler_rates_from_body_rates, wrap_pi
 from autopilot.types import AttitudeCommand, Reference, TorqueCommand, VehicleState
 
 _isfinite = math.isfinite
-
-
-def _finite_or(v: float, default: float) -> float:
-    return v if _isfinite(v) else default
 
 
 def _clip(v: float, lim: float) -> float:
@@ -50,13 +46,14 @@ class PidPositionController:
     """
 
     def __init__(self, config: QuadConfig):
-        af = config.airframe
         p = config.pid
-        self.mass_kg = af.mass_kg
-        self.g_m_s2 = af.gravity_m_s2
-        self.thrust_min_n = config.limits.thrust_min_frac * af.max_thrust_n
-        self.thrust_max_n = config.limits.thrust_max_frac * af.max_thrust_n
-        self.tilt_max_rad = math.radians(config.limits.tilt_max_deg)
+        (
+            self.mass_kg,
+            self.g_m_s2,
+            self.thrust_min_n,
+            self.thrust_max_n,
+            self.tilt_max_rad,
+        ) = nominal_limits(config)
         self.kp = p.pos_kp
         self.ki = p.pos_ki
         self.kd = p.pos_kd

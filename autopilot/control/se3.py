@@ -111,11 +111,7 @@ class Se3Gains:
     tilt_max_deg: float = dataclasses.field(default=30.0, metadata={"gt": 0.0, "lt": 80.0})
 
 
-def _finite(*xs: float) -> bool:
-    for x in xs:
-        if not math.isfinite(x):
-            return False
-    return True
+_isfinite = math.isfinite
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -152,12 +148,14 @@ def desired_rotation(force_enu: Vec3, yaw_rad: float) -> tuple[Vec3, Vec3, Vec3]
 def attitude_error(r_d, r) -> Vec3:  # noqa: ANN001 - Mat3 rows
     """e_R = 1/2 vee(R_d^T R - R^T R_d) (Lee eq. 10); R, R_d as row tuples."""
     # M = R_d^T R, element (i, j) = sum_k R_d[k][i] R[k][j]; the bracket is M - M^T.
-    m21 = r_d[0][2] * r[0][1] + r_d[1][2] * r[1][1] + r_d[2][2] * r[2][1]
-    m12 = r_d[0][1] * r[0][2] + r_d[1][1] * r[1][2] + r_d[2][1] * r[2][2]
-    m02 = r_d[0][0] * r[0][2] + r_d[1][0] * r[1][2] + r_d[2][0] * r[2][2]
-    m20 = r_d[0][2] * r[0][0] + r_d[1][2] * r[1][0] + r_d[2][2] * r[2][0]
-    m10 = r_d[0][1] * r[0][0] + r_d[1][1] * r[1][0] + r_d[2][1] * r[2][0]
-    m01 = r_d[0][0] * r[0][1] + r_d[1][0] * r[1][1] + r_d[2][0] * r[2][1]
+    (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = r_d
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+    m21 = d02 * r01 + d12 * r11 + d22 * r21
+    m12 = d01 * r02 + d11 * r12 + d21 * r22
+    m02 = d00 * r02 + d10 * r12 + d20 * r22
+    m20 = d02 * r00 + d12 * r10 + d22 * r20
+    m10 = d01 * r00 + d11 * r10 + d21 * r20
+    m01 = d00 * r01 + d10 * r11 + d20 * r21
     return (0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01))
 
 
@@ -170,6 +168,8 @@ class Se3Position:
         self._g = af.gravity_m_s2
         self._kp = (gains.kp_xy, gains.kp_xy, gains.kp_z)
         self._kd = (gains.kd_xy, gains.kd_xy, gains.kd_z)
+        self._kp_xy, self._kp_z = gains.kp_xy, gains.kp_z
+        self._kd_xy, self._kd_z = gains.kd_xy, gains.kd_z
         self._tilt = math.radians(min(gains.tilt_max_deg, 89.0))
         self._f_min = config.limits.thrust_min_frac * af.max_thrust_n
         self._f_max = config.limits.thrust_max_frac * af.max_thrust_n
@@ -185,16 +185,20 @@ class Se3Position:
 
     def update(self, t_s: float, state: VehicleState, reference: Reference) -> AttitudeCommand:
         """One step [s]; returns ``valid=False`` on non-finite input."""
-        p, v = state.pos_enu_m, state.vel_enu_m_s
-        pd, vd, ad = reference.pos_enu_m, reference.vel_enu_m_s, reference.acc_enu_m_s2
+        px, py, pz = state.pos_enu_m
+        vx, vy, vz = state.vel_enu_m_s
+        pdx, pdy, pdz = reference.pos_enu_m
+        vdx, vdy, vdz = reference.vel_enu_m_s
+        adx, ady, adz = reference.acc_enu_m_s2
         psi_d = reference.yaw_rad
-        m, kp, kd = self._m, self._kp, self._kd
-        ex, ey, ez = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]  # Lee eq. 6
-        evx, evy, evz = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]  # Lee eq. 7
-        fx = m * (-kp[0] * ex - kd[0] * evx + ad[0])  # Lee eq. 12 numerator, z up
-        fy = m * (-kp[1] * ey - kd[1] * evy + ad[1])
-        fz = m * (-kp[2] * ez - kd[2] * evz + self._g + ad[2])
-        if not _finite(fx, fy, fz, psi_d, reference.yaw_rate_rad_s):
+        m = self._m
+        kp_xy, kp_z = self._kp_xy, self._kp_z
+        kd_xy, kd_z = self._kd_xy, self._kd_z
+        ex, ey, ez = px - pdx, py - pdy, pz - pdz  # Lee eq. 6
+        fx = m * (-kp_xy * ex - kd_xy * (vx - vdx) + adx)  # Lee eq. 7, 12 numerator, z up
+        fy = m * (-kp_xy * ey - kd_xy * (vy - vdy) + ady)
+        fz = m * (-kp_z * ez - kd_z * (vz - vdz) + self._g + adz)
+        if not _isfinite(fx + fy + fz + psi_d + reference.yaw_rate_rad_s):  # one NaN/inf: all
             return AttitudeCommand(0.0, (0.0, 0.0, 0.0), valid=False)
         if fz < 1e-3 * m * self._g:  # never ask to point the thrust downwards
             fz = 1e-3 * m * self._g
@@ -276,7 +280,7 @@ class Se3Attitude:
             tx = -krx * erx - kwx * (wx - a[0]) + gx - jx * (hx - b[0])
             ty = -kry * ery - kwy * (wy - a[1]) + gy - jy * (hy - b[1])
             tz = -krz * erz - kwz * (wz - a[2]) + gz - jz * (hz - b[2])
-        if not _finite(command.thrust_n, tx, ty, tz):
+        if not _isfinite(command.thrust_n + tx + ty + tz):
             return TorqueCommand(0.0, (0.0, 0.0, 0.0), valid=False)
         return TorqueCommand(command.thrust_n, (tx, ty, tz))
 

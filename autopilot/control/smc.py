@@ -49,6 +49,26 @@ def _finite_or(v: float, default: float) -> float:
     return v if _isfinite(v) else default
 
 
+def nominal_limits(config: QuadConfig) -> tuple[float, float, float, float, float]:
+    """What a position loop knows of the vehicle: the *nominal* airframe and the limits.
+
+    Returns
+    -------
+    (mass_kg, g_m_s2, thrust_min_n, thrust_max_n, tilt_max_rad)
+        Nominal m [kg], g [m/s^2], the U1 range [N] and the |phi_d|, |theta_d| limit [rad]
+        (thesis section 5.2: 12 deg), as :func:`thrust_and_tilt` takes them.
+    """
+    af = config.airframe
+    lim = config.limits
+    return (
+        af.mass_kg,
+        af.gravity_m_s2,
+        lim.thrust_min_frac * af.max_thrust_n,
+        lim.thrust_max_frac * af.max_thrust_n,
+        math.radians(lim.tilt_max_deg),
+    )
+
+
 def thrust_and_tilt(
     mass_kg: float,
     g_m_s2: float,
@@ -122,13 +142,14 @@ class SmcPositionController:
     """
 
     def __init__(self, config: QuadConfig):
-        af = config.airframe
         g = config.smc
-        self.mass_kg = af.mass_kg
-        self.g_m_s2 = af.gravity_m_s2
-        self.thrust_min_n = config.limits.thrust_min_frac * af.max_thrust_n
-        self.thrust_max_n = config.limits.thrust_max_frac * af.max_thrust_n
-        self.tilt_max_rad = math.radians(config.limits.tilt_max_deg)
+        (
+            self.mass_kg,
+            self.g_m_s2,
+            self.thrust_min_n,
+            self.thrust_max_n,
+            self.tilt_max_rad,
+        ) = nominal_limits(config)
         self.alpha0 = (g.x.alpha, g.y.alpha, g.z.alpha)
         self.beta = (g.x.beta, g.y.beta, g.z.beta)
         self.attitude_reference = AttitudeReference(config.attitude_reference)

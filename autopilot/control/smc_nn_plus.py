@@ -128,6 +128,8 @@ class SmcNnPlusGains:
     att_phi_yaw: float = _f(0.5, _POS)
     att_ref_omega: float = _f(20.0, _POS)
     att_raw_angles: float = _f(1.0, _FLAG)
+    lag_filter_s: float = _f(0.0, _NONNEG)
+    int_band_m: float = _f(0.0, _NONNEG)
     tilt_max_deg: float = _f(40.0, {"gt": 0.0, "lt": 80.0})
     use_integral: float = _f(1.0, _FLAG)
     use_beta_nn: float = _f(1.0, _FLAG)
@@ -205,7 +207,7 @@ class PositionReferenceModel:
         Shortest plan [s].
     """
 
-    __slots__ = ("acc_max", "t_min", "c", "T", "tau", "_prev", "_init")
+    __slots__ = ("acc_max", "t_min", "c", "T", "tau", "_pp", "_vp", "_ap", "_init")
 
     def __init__(self, acc_max_m_s2: float, t_min_s: float = 0.2):
         if not acc_max_m_s2 > 0.0:
@@ -219,7 +221,7 @@ class PositionReferenceModel:
         self.c = (0.0,) * 8
         self.T = 0.0
         self.tau = 0.0
-        self._prev = (0.0, 0.0, 0.0)
+        self._pp = self._vp = self._ap = 0.0  # the previous raw reference
         self._init = False
 
     def _deviation(self) -> tuple[float, float, float, float]:
@@ -267,23 +269,106 @@ class PositionReferenceModel:
         ``p_r``, ``v_r``, ``a_r``: raw reference [m, m/s, m/s^2]; ``x0``, ``v0``: the
         vehicle's position [m] and velocity [m/s], used only on the first call.
         """
+        if (
+            p_r == self._pp and v_r == 0.0 == self._vp and a_r == 0.0 == self._ap
+            and self.tau >= self.T and self._init
+        ):  # fmt: skip
+            # holding still with no plan running (the common case): the jump test below
+            # would find exactly 0, so the raw reference passes as it is
+            if dt_s > 0.0:
+                self.tau += dt_s
+            return (p_r, v_r, a_r)
         if not self._init:
             self._init = True
             self._plan(x0 - p_r, v0 - v_r, 0.0, 0.0)
         elif dt_s > 0.0:
             self.tau += dt_s
-            pp, vp, ap = self._prev
+            vp = self._vp
+            ap = self._ap
             # the part of the raw reference its derivatives did not predict
-            jump_p = p_r - (pp + dt_s * vp + 0.5 * dt_s * dt_s * ap)
+            jump_p = p_r - (self._pp + dt_s * vp + 0.5 * dt_s * dt_s * ap)
             jump_v = v_r - (vp + dt_s * ap)
-            if abs(jump_p) > 1e-6 or abs(jump_v) > 1e-4:
+            if not (-1e-6 <= jump_p <= 1e-6 and -1e-4 <= jump_v <= 1e-4):
                 d, dv, da, dj = self._deviation()
                 self._plan(d - jump_p, dv - jump_v, da, dj)
-        self._prev = (p_r, v_r, a_r)
+        self._pp = p_r
+        self._vp = v_r
+        self._ap = a_r
         if self.tau >= self.T:  # no plan running: the raw reference as it is
             return (p_r, v_r, a_r)
         d, dv, da, _ = self._deviation()
         return (p_r + d, v_r + dv, a_r + da)
+
+
+class _Axis:
+    """State and constants of one position axis (x, y or z) of :class:`SmcNnPlusPosition`.
+
+    One object per axis with slots, so that the hot loop reads plain attributes instead
+    of indexing a dozen per-axis tuples and lists (the arithmetic is unchanged).
+    """
+
+    __slots__ = (
+        "ref", "alpha0", "beta0", "ki", "lim", "ga", "gb", "alo", "ahi", "blo", "bhi",
+        "leak", "kind", "nn_a", "band", "alpha", "beta", "sigma", "sat",
+    )  # fmt: skip
+
+    def __init__(self, ref, alpha0, beta0, ki, lim, ga, gb, lo, hi, leak, kind, nn_a, band):
+        self.ref = ref
+        self.leak, self.kind, self.nn_a = leak, kind, nn_a
+        self.band = band if band > 0.0 else math.inf  # integrate only while |e| <= band
+        self.alpha0, self.beta0, self.ki, self.lim = alpha0, beta0, ki, lim
+        self.ga, self.gb = ga, gb  # learning rates, 0 = no adaptation
+        self.alo, self.ahi = lo * alpha0, hi * alpha0
+        self.blo, self.bhi = lo * beta0, hi * beta0
+        self.reset()
+
+    def reset(self) -> None:
+        self.alpha, self.beta, self.sigma, self.sat = self.alpha0, self.beta0, 0.0, 0
+        self.ref.reset()
+
+    def step(
+        self, p_r: float, v_r: float, a_r: float, x: float, v: float, dt: float, flags: int
+    ) -> tuple[float, float]:
+        """One axis of the position law: returns (O_i [m/s^2], s_i [m/s]).
+
+        ``flags``: bit 0 smooth reference, bit 1 anti-windup, bit 2 adapt (dt > 0 and a
+        learning rate on), bit 3 fast f'(H) = 1 - tanh^2 (tanh, a = 1).
+        """
+        if flags & 1:
+            xd, vd, ad = self.ref.update(p_r, v_r, a_r, dt, x, v)
+        else:
+            xd, vd, ad = p_r, v_r, a_r
+        e = xd - x  # eq. 3.3 error, e = x_d - x
+        de = vd - v
+        k_i = self.ki
+        if k_i > 0.0 and dt > 0.0:
+            sa = self.sat
+            band = self.band
+            if not (flags & 2 and sa != 0 and sa * e > 0.0) and -band <= e <= band:
+                sig = self.sigma + e * dt  # integral of the error
+                lim = self.lim  # inf without anti-windup
+                self.sigma = lim if sig > lim else (-lim if sig < -lim else sig)
+        a_i = self.alpha
+        b_i = self.beta
+        s = a_i * e + de + k_i * self.sigma  # eq. 3.3 + integral term (section 5.3)
+        r = _tanh(s)  # reaching law eq. 3.6
+        o = a_i * de + k_i * e + ad + b_i * r  # eq. 3.13 O_i (+ k_i e)
+        if flags & 4:
+            # f'(H) with H = s (eq. 3.20); tanh(1 * s) is r already
+            fp = 1.0 - r * r if flags & 8 else activation_derivative(s, self.kind, self.nn_a)
+            ga = self.ga
+            if ga > 0.0:
+                # eq. 3.23-3.24, corrected sign, with the leak to alpha_0
+                new = a_i + dt * (ga * e * e * fp - self.leak * (a_i - self.alpha0))
+                lo, hi = self.alo, self.ahi
+                self.alpha = lo if new < lo else (hi if new > hi else new)
+            gb = self.gb
+            if gb > 0.0:
+                # beta by the NN (section 5.3), with the leak to beta_0
+                new = b_i + dt * (gb * e * r * fp - self.leak * (b_i - self.beta0))
+                lo, hi = self.blo, self.bhi
+                self.beta = lo if new < lo else (hi if new > hi else new)
+        return o, s
 
 
 class SmcNnPlusPosition:
@@ -327,19 +412,61 @@ class SmcNnPlusPosition:
         )
         acc = (g.ref_acc_xy, g.ref_acc_xy, g.ref_acc_z)
         self._ref = tuple(PositionReferenceModel(a) for a in acc)
+        # one object per axis holding its constants and state (see _Axis)
+        ga = self.gamma_a or (0.0, 0.0, 0.0)
+        gb = self.gamma_b or (0.0, 0.0, 0.0)
+        self._axes = tuple(
+            _Axis(
+                self._ref[i],
+                self.alpha0[i],
+                self.beta0[i],
+                self.ki[i],
+                self.int_max[i] / self.ki[i] if self.antiwindup and self.ki[i] > 0.0 else math.inf,
+                ga[i],
+                gb[i],
+                g.adapt_min,
+                g.adapt_max,
+                g.leak,
+                self.kind,
+                g.nn_a,
+                g.int_band_m if self.antiwindup else 0.0,
+            )
+            for i in range(3)
+        )
+        self._flags = (1 if self.smooth else 0) | (2 if self.antiwindup else 0)
+        if self.gamma_a is not None or self.gamma_b is not None:
+            self._flags |= 4
+        if self.kind == "tanh" and g.nn_a == 1.0:
+            self._flags |= 8
         self.reset()
 
     def reset(self) -> None:
         """Nominal alpha/beta, zero integrators, fresh reference filters."""
-        self.alpha = list(self.alpha0)
-        self.beta = list(self.beta0)
-        self.sigma = [0.0, 0.0, 0.0]
-        self._sat = [0, 0, 0]  # sign of the last saturation per axis (0 = none)
+        for ax in self._axes:  # nominal alpha, beta; sigma = 0; fresh plans
+            ax.reset()
         self._t_prev: float | None = None
         self.att_ref.reset()
-        for f in self._ref:
-            f.reset()
         self._internals: dict[str, float] = {}
+
+    @property
+    def alpha(self) -> list[float]:
+        """Adapted alpha_x, alpha_y, alpha_z [1/s] (a copy)."""
+        return [ax.alpha for ax in self._axes]
+
+    @property
+    def beta(self) -> list[float]:
+        """Adapted beta_x, beta_y, beta_z [m/s^2] (a copy)."""
+        return [ax.beta for ax in self._axes]
+
+    @property
+    def sigma(self) -> list[float]:
+        """Integrals of the error sigma_x, sigma_y, sigma_z [m s] (a copy)."""
+        return [ax.sigma for ax in self._axes]
+
+    @sigma.setter
+    def sigma(self, values: list[float]) -> None:
+        for ax, v in zip(self._axes, values, strict=True):
+            ax.sigma = float(v)
 
     def internals(self) -> dict[str, float]:
         """s_i, alpha_i, beta_i, sigma_i of the last update."""
@@ -352,70 +479,34 @@ class SmcNnPlusPosition:
         rp = reference.pos_enu_m
         rv = reference.vel_enu_m_s
         ra = reference.acc_enu_m_s2
+        px, py, pz = pos
+        vx, vy, vz = vel
+        a0, a1, a2 = rp
+        b0, b1, b2 = rv
+        c0, c1, c2 = ra
         if not _isfinite(
-            t_s + sum(pos) + sum(vel) + sum(rp) + sum(rv) + sum(ra) + reference.yaw_rad
-        ):
+            t_s + px + py + pz + vx + vy + vz + a0 + a1 + a2 + b0 + b1 + b2 + c0 + c1 + c2
+            + reference.yaw_rad
+        ):  # fmt: skip
             # refuse before touching the integrators, adapted gains or the plans
             return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
-        dt = 0.0 if self._t_prev is None else t_s - self._t_prev
-        if dt < 0.0:
-            dt = 0.0
+        t_prev = self._t_prev
+        dt = 0.0 if t_prev is None or t_s < t_prev else t_s - t_prev
         self._t_prev = t_s
-        alpha, beta, sigma, ki = self.alpha, self.beta, self.sigma, self.ki
-        sat = self._sat
+        flags = self._flags if dt > 0.0 else self._flags & ~4  # no adaptation at dt = 0
+        ax, ay, az = self._axes
+        o_x, s_x = ax.step(a0, b0, c0, px, vx, dt, flags)
+        o_y, s_y = ay.step(a1, b1, c1, py, vy, dt, flags)
+        o_z, s_z = az.step(a2, b2, c2, pz, vz, dt, flags)
         antiwindup = self.antiwindup
-        smooth = self.smooth
-        refs = self._ref
-        gamma_a, gamma_b = self.gamma_a, self.gamma_b
-        adapt = dt > 0.0 and (gamma_a is not None or gamma_b is not None)
-        g = self.gains
-        nn_a, leak, lo, hi = g.nn_a, g.leak, g.adapt_min, g.adapt_max
-        fast_fp = self.kind == "tanh" and nn_a == 1.0
-        o = [0.0, 0.0, 0.0]
-        s_out = [0.0, 0.0, 0.0]
-        for i in range(3):
-            if smooth:
-                xd, vd, ad = refs[i].update(rp[i], rv[i], ra[i], dt, pos[i], vel[i])
-            else:
-                xd, vd, ad = rp[i], rv[i], ra[i]
-            e = xd - pos[i]  # eq. 3.3 error, e = x_d - x
-            de = vd - vel[i]
-            k_i = ki[i]
-            if k_i > 0.0 and dt > 0.0:
-                sa = sat[i]
-                if not (antiwindup and sa != 0 and sa * e > 0.0):
-                    sig = sigma[i] + e * dt  # integral of the error
-                    if antiwindup:
-                        lim = self.int_max[i] / k_i
-                        sig = lim if sig > lim else (-lim if sig < -lim else sig)
-                    sigma[i] = sig
-            a_i = alpha[i]
-            s = a_i * e + de + k_i * sigma[i]  # eq. 3.3 + integral term (section 5.3)
-            r = _tanh(s)  # reaching law eq. 3.6
-            o[i] = a_i * de + k_i * e + ad + beta[i] * r  # eq. 3.13 O_i (+ k_i e)
-            s_out[i] = s
-            if adapt:
-                # f'(H) with H = s (eq. 3.20); tanh(1 * s) is r already
-                fp = 1.0 - r * r if fast_fp else activation_derivative(s, self.kind, nn_a)
-                if gamma_a is not None:
-                    a0 = self.alpha0[i]
-                    da = gamma_a[i] * e * e * fp - leak * (a_i - a0)  # eq. 3.23-3.24, corrected
-                    new = a_i + dt * da
-                    alpha[i] = lo * a0 if new < lo * a0 else (hi * a0 if new > hi * a0 else new)
-                if gamma_b is not None:
-                    b0 = self.beta0[i]
-                    b_i = beta[i]
-                    db = gamma_b[i] * e * r * fp - leak * (b_i - b0)  # beta by the NN (5.3)
-                    new = b_i + dt * db
-                    beta[i] = lo * b0 if new < lo * b0 else (hi * b0 if new > hi * b0 else new)
         psi_d = reference.yaw_rad
         gm = self.g_m_s2
         u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(  # eq. 3.16, 3.19
             self.mass_kg,
             gm,
-            o[0],
-            o[1],
-            o[2],
+            o_x,
+            o_y,
+            o_z,
             psi_d,
             self.tilt_max_rad,
             self.thrust_min_n,
@@ -424,7 +515,7 @@ class SmcNnPlusPosition:
         tilt_cut = phi_d != phi_raw or theta_d != theta_raw
         if antiwindup and tilt_cut:
             # tilt limit active: keep the vertical demand (altitude first), eq. 3.18 row 3
-            oz_g = o[2] + gm
+            oz_g = o_z + gm
             if oz_g < 0.1 * gm:
                 oz_g = 0.1 * gm
             u1 = _clip(
@@ -433,32 +524,32 @@ class SmcNnPlusPosition:
                 self.thrust_max_n,
             )
         # per axis, the sign of the demand the tilt / thrust limits cut off (anti-windup)
-        sat[0] = (1 if o[0] > 0.0 else -1) if tilt_cut else 0
-        sat[1] = (1 if o[1] > 0.0 else -1) if tilt_cut else 0
+        ax.sat = (1 if o_x > 0.0 else -1) if tilt_cut else 0
+        ay.sat = (1 if o_y > 0.0 else -1) if tilt_cut else 0
         if u1 >= self.thrust_max_n:
-            sat[2] = 1
-        elif u1 <= self.thrust_min_n or o[2] + gm <= 0.1 * gm:
-            sat[2] = -1
+            az.sat = 1
+        elif u1 <= self.thrust_min_n or o_z + gm <= 0.1 * gm:
+            az.sat = -1
         else:
-            sat[2] = 0
+            az.sat = 0
         p, t, dp, dtt, ddp, ddt = self.att_ref.update(t_s, phi_d, theta_d)
-        if smooth and self.raw_angles:
+        if self.smooth and self.raw_angles:
             # the angles themselves go through unfiltered (no lag); the filter supplies
             # only their derivatives (the angles are smooth: smooth reference, smooth law)
             p, t = phi_d, theta_d
         self._internals = {
-            "s_x": s_out[0],
-            "s_y": s_out[1],
-            "s_z": s_out[2],
-            "alpha_x": alpha[0],
-            "alpha_y": alpha[1],
-            "alpha_z": alpha[2],
-            "beta_x": beta[0],
-            "beta_y": beta[1],
-            "beta_z": beta[2],
-            "sigma_x": sigma[0],
-            "sigma_y": sigma[1],
-            "sigma_z": sigma[2],
+            "s_x": s_x,
+            "s_y": s_y,
+            "s_z": s_z,
+            "alpha_x": ax.alpha,
+            "alpha_y": ay.alpha,
+            "alpha_z": az.alpha,
+            "beta_x": ax.beta,
+            "beta_y": ay.beta,
+            "beta_z": az.beta,
+            "sigma_x": ax.sigma,
+            "sigma_y": ay.sigma,
+            "sigma_z": az.sigma,
         }
         if not _isfinite(u1 + p + t + dp + dtt + ddp + ddt + psi_d):
             return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
@@ -485,52 +576,81 @@ class SmcNnPlusAttitude:
         self.alpha = (g.att_alpha_rp, g.att_alpha_rp, g.att_alpha_yaw)
         self.beta = (g.att_beta_rp, g.att_beta_rp, g.att_beta_yaw)
         self.inv_phi = (1.0 / g.att_phi_rp, 1.0 / g.att_phi_rp, 1.0 / g.att_phi_yaw)
+        # the same as plain floats for the hot loop
+        self._a_rp, self._a_yaw = g.att_alpha_rp, g.att_alpha_yaw
+        self._b_rp, self._b_yaw = g.att_beta_rp, g.att_beta_yaw
+        self._k_rp, self._k_yaw = 1.0 / g.att_phi_rp, 1.0 / g.att_phi_yaw
+        ixx, iyy, izz = self.inertia
+        # eq. 3.2 coupling coefficients (I_y - I_z)/I_x, (I_z - I_x)/I_y, (I_x - I_y)/I_z
+        self._c0 = (iyy - izz) / ixx
+        self._c1 = (izz - ixx) / iyy
+        self._c2 = (ixx - iyy) / izz
         self.lag_s = config.airframe.motor.time_constant_s if g.use_lag_comp else 0.0
+        # lead-lag (1 + T_m s) / (1 + T_f s): T_f = lag_filter_s bounds the lead's
+        # high-frequency gain to T_m / T_f (T_f = 0: the pure lead, gain T_m / dt)
+        self.lag_filter_s = min(g.lag_filter_s, self.lag_s)
         self.reset()
 
     def reset(self) -> None:
         """Forget the previous demand (used by the motor-lag lead)."""
-        self._u_prev: list[float] | None = None
+        self._u_prev: tuple[float, float, float] | None = None
         self._t_prev = 0.0
+        self._du = (0.0, 0.0, 0.0)  # low-passed u' [rad/s^3] of the lead-lag
 
     def update(self, t_s: float, state: VehicleState, command: AttitudeCommand) -> TorqueCommand:
         """Torques (U2, U3, U4) [N m], body FLU."""
         if not command.valid:
             return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)
         phi, theta, psi = state.euler_rad
-        d = euler_rates_from_body_rates(state.euler_rad, state.rate_flu_rad_s)  # eq. 2.12
-        ref = command.euler_rad
-        dref = command.euler_rate_rad_s
-        ddref = command.euler_acc_rad_s2
-        e = (ref[0] - phi, ref[1] - theta, wrap_pi(ref[2] - psi))
+        d0, d1, d2 = euler_rates_from_body_rates(state.euler_rad, state.rate_flu_rad_s)  # eq. 2.12
+        r0, r1, r2 = command.euler_rad
+        w0, w1, w2 = command.euler_rate_rad_s
+        f0, f1, f2 = command.euler_acc_rad_s2
         ixx, iyy, izz = self.inertia
-        coupling = (  # eq. 3.2 rows 8, 10, 12 (drag and rotor gyro unknown: left out)
-            (iyy - izz) / ixx * d[1] * d[2],
-            (izz - ixx) / iyy * d[0] * d[2],
-            (ixx - iyy) / izz * d[0] * d[1],
-        )
-        u = [0.0, 0.0, 0.0]
-        alpha, beta, inv_phi = self.alpha, self.beta, self.inv_phi
-        for i in range(3):
-            de = dref[i] - d[i]
-            a = alpha[i]
-            s = a * e[i] + de  # eq. 3.3 on the attitude
-            k = s * inv_phi[i]
-            r = -1.0 if k < -1.0 else (1.0 if k > 1.0 else k)  # boundary layer sat(s/Phi)
-            u[i] = a * de + ddref[i] + beta[i] * r - coupling[i]  # eq. 3.10-3.12
+        a_rp, a_yaw = self._a_rp, self._a_yaw
+        b_rp, b_yaw = self._b_rp, self._b_yaw
+        k_rp, k_yaw = self._k_rp, self._k_yaw
+        # per axis (eq. 3.10-3.12): s = alpha e + e' (eq. 3.3 on the attitude), the reaching
+        # term beta sat(s / Phi) (boundary layer), minus the eq. 3.2 coupling (rows 8, 10,
+        # 12; drag and rotor gyro unknown: left out)
+        de = w0 - d0
+        k = (a_rp * (r0 - phi) + de) * k_rp
+        u0 = a_rp * de + f0 + b_rp * (-1.0 if k < -1.0 else (1.0 if k > 1.0 else k))
+        u0 -= self._c0 * d1 * d2
+        de = w1 - d1
+        k = (a_rp * (r1 - theta) + de) * k_rp
+        u1 = a_rp * de + f1 + b_rp * (-1.0 if k < -1.0 else (1.0 if k > 1.0 else k))
+        u1 -= self._c1 * d0 * d2
+        de = w2 - d2
+        k = (a_yaw * wrap_pi(r2 - psi) + de) * k_yaw
+        u2 = a_yaw * de + f2 + b_yaw * (-1.0 if k < -1.0 else (1.0 if k > 1.0 else k))
+        u2 -= self._c2 * d0 * d1
         lead = self.lag_s
         prev = self._u_prev
         dt = t_s - self._t_prev
-        self._u_prev = u
+        self._u_prev = (u0, u1, u2)
         self._t_prev = t_s
         if lead > 0.0 and prev is not None and dt > 0.0:
             # motor-lag lead: the rotors follow their command with T_m, so command
             # u + T_m u' to get u at the airframe (u' by the difference of two updates)
-            k = lead / dt
-            uc = (u[0] + k * (u[0] - prev[0]), u[1] + k * (u[1] - prev[1]),
-                  u[2] + k * (u[2] - prev[2]))  # fmt: skip
+            t_f = self.lag_filter_s
+            if t_f > 0.0:
+                # lead-lag: u_c = u + (T_m - T_f) u'_f with u'_f = u' / (1 + T_f s)
+                # (backward Euler), i.e. u_c = (1 + T_m s) / (1 + T_f s) u
+                c = dt / (t_f + dt)
+                f0, f1, f2 = self._du
+                f0 += c * ((u0 - prev[0]) / dt - f0)
+                f1 += c * ((u1 - prev[1]) / dt - f1)
+                f2 += c * ((u2 - prev[2]) / dt - f2)
+                self._du = (f0, f1, f2)
+                k = lead - t_f
+                uc = (u0 + k * f0, u1 + k * f1, u2 + k * f2)
+            else:
+                k = lead / dt
+                uc = (u0 + k * (u0 - prev[0]), u1 + k * (u1 - prev[1]),
+                      u2 + k * (u2 - prev[2]))  # fmt: skip
         else:
-            uc = (u[0], u[1], u[2])
+            uc = (u0, u1, u2)
         tau = (ixx * uc[0], iyy * uc[1], izz * uc[2])
         if not _isfinite(tau[0] + tau[1] + tau[2] + command.thrust_n):
             return TorqueCommand(command.thrust_n, (0.0, 0.0, 0.0), valid=False)

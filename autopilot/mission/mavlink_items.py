@@ -131,6 +131,28 @@ def f32(v: float) -> float:
     return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
+def f32_shortest(v: float) -> float:
+    """The shortest decimal with the same float32 as ``v`` (0.2, not 0.20000000298...).
+
+    Used when decoding MAVLink's float32 fields, so that a downloaded mission reads as it
+    was written; encoding the result again gives the very same float32.
+    """
+    if not math.isfinite(v):
+        return v
+    try:
+        x = f32(v)
+    except OverflowError:  # beyond float32: nothing to shorten
+        return v
+    for digits in range(1, 10):
+        c = float(f"{x:.{digits}g}")
+        try:
+            if f32(c) == x:
+                return c
+        except OverflowError:  # rounded past the largest float32
+            continue
+    return x  # pragma: no cover - 9 significant digits always round-trip a float32
+
+
 def _deg_e7(v: float) -> int:
     return int(round(v * 1e7))
 
@@ -324,9 +346,9 @@ def items_to_mission(
     # first pass: defaults (first speed before any motion, first acceptance radius)
     for it in items:
         if it.command == MAV_CMD_DO_CHANGE_SPEED and cruise is None and it.param2 > 0:
-            cruise = float(it.param2)
+            cruise = f32_shortest(it.param2)
         if it.command == MAV_CMD_NAV_WAYPOINT and acc_default is None and it.param2 > 0:
-            acc_default = float(it.param2)
+            acc_default = f32_shortest(it.param2)
     defaults = Defaults(
         cruise_speed_m_s=cruise or cruise_speed_m_s or Defaults().cruise_speed_m_s,
         acceptance_radius_m=acc_default or Defaults().acceptance_radius_m,
@@ -354,8 +376,7 @@ def items_to_mission(
     def yaw_of(p4: float) -> float | None:
         if not math.isfinite(p4):
             return None
-        y = _heading_to_frame(frame, p4)
-        return y
+        return _heading_to_frame(frame, f32_shortest(p4))
 
     for it in items:
         cmd = it.command
@@ -363,7 +384,7 @@ def items_to_mission(
             if it.frame != MAV_FRAME_MISSION and it.frame not in _GLOBAL_FRAMES:
                 raise ItemsError(f"item {it.seq}: unsupported frame {it.frame} for DO command")
             if it.param2 > 0:
-                cur_speed = float(it.param2)
+                cur_speed = f32_shortest(it.param2)
             continue
         if cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH:
             out.append(Rtl(speed_m_s=None if cur_speed == cruise else cur_speed))
@@ -374,7 +395,7 @@ def items_to_mission(
         if it.frame not in _GLOBAL_FRAMES:
             raise ItemsError(f"item {it.seq}: unsupported frame {it.frame} for command {cmd}")
         lat, lon = it.x / 1e7, it.y / 1e7
-        alt = float(it.z)
+        alt = f32_shortest(it.z)
         if it.frame == MAV_FRAME_GLOBAL_INT:
             if home is None:
                 raise ItemsError(f"item {it.seq}: AMSL altitude (GLOBAL_INT) needs the home")
@@ -390,13 +411,13 @@ def items_to_mission(
             if it.x != 0 or it.y != 0:
                 cur_h = (lat, lon)
         elif cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
-            acc = float(it.param2) if cmd == MAV_CMD_NAV_WAYPOINT else 0.0
+            acc = f32_shortest(it.param2) if cmd == MAV_CMD_NAV_WAYPOINT else 0.0
             out.append(
                 Goto(
                     position=to_frame(lat, lon, alt),
                     speed_m_s=None if cur_speed == cruise else cur_speed,
                     yaw_deg=yaw,
-                    hold_s=max(0.0, float(it.param1)),
+                    hold_s=max(0.0, f32_shortest(it.param1)),
                     acceptance_radius_m=acc
                     if acc > 0 and acc != defaults.acceptance_radius_m
                     else None,

@@ -24,15 +24,19 @@ clockwise). :func:`item_yaw_enu_rad` converts (through :mod:`autopilot.frames`).
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import pathlib
+import typing
 from dataclasses import dataclass, field
 from typing import Literal
 
 import yaml
 
 from autopilot import frames
+from autopilot.config import QuadConfig
+from autopilot.control.registry import CONTROLLERS
 from autopilot.types import Vec3
 from autopilot.yamlio import (
     ConfigError,
@@ -83,13 +87,15 @@ class ControllerSpec:
     Attributes
     ----------
     name : str
-        Registry name (see ``autopilot/control/registry.py``), e.g. ``smc_nn``.
+        Registry name (see ``autopilot/control/registry.py``), e.g. ``smc-nn``.
     gains : dict[str, float]
-        ``key.path: value`` overrides of the airframe file's gains, e.g.
-        ``smc.x.alpha: 0.3``; validated by whoever applies them.
+        ``key.path: value`` overrides of the airframe file's numbers, e.g.
+        ``smc.x.alpha: 0.3`` (the keys of ``config/quad_thesis.yaml``, as ``--set``
+        takes them). The loader checks that each key names a number of
+        :class:`autopilot.config.QuadConfig` and that the value is within its limits.
     """
 
-    name: str = "smc_nn"
+    name: str = field(default="smc-nn", metadata={"choices": tuple(CONTROLLERS)})
     gains: dict[str, float] = field(default_factory=dict)
 
 
@@ -560,6 +566,15 @@ class _Loader:
                     f"defaults.{key}",
                     f"speed {v:g} m/s is above the maximum; expected at most {vmax:g} m/s",
                 )
+        if d.controller is not None:
+            gnode = _value_node(_value_node(dnode, "controller"), "gains")
+            pairs = mapping_items(gnode) if isinstance(gnode, yaml.MappingNode) else ()
+            for key, kn, vn in pairs:
+                problem = gain_override_problem(key, d.controller.gains[key])
+                if problem is not None:
+                    where, msg = problem
+                    kp = f"defaults.controller.gains.{key}"
+                    self.err(vn if where == "value" else kn, kp, msg)
         fence = m.geofence
         on_ground = m.start == "ground"
         cur: Vec3 | None = (0.0, 0.0, 0.0) if on_ground else None
@@ -669,6 +684,54 @@ class _Loader:
 
 
 _EMPTY = "mission has no items; expected at least one (e.g. '- takeoff: {altitude_m: 2}')"
+
+
+def gain_override_problem(key: str, value: float) -> tuple[str, str] | None:
+    """What is wrong with the gain override ``key: value`` (None if nothing).
+
+    ``key`` is a dotted path to a number of :class:`autopilot.config.QuadConfig` (e.g.
+    ``smc.x.alpha``; ``extra_gains.SECTION.NAME`` for the free sections). Returns
+    ``("key", message)`` for a key that names no number, ``("value", message)`` for a
+    value outside the field's limits.
+    """
+    cls: object = QuadConfig
+    parts = key.split(".")
+    done: list[str] = []
+    for i, part in enumerate(parts):
+        if not dataclasses.is_dataclass(cls):
+            if cls is _FREE_SECTIONS and len(parts) - i == 2:
+                return None  # extra_gains.SECTION.NAME: validated by the controller
+            where = ".".join(done)
+            return ("key", f"'{where}' has no key '{part}'; expected a path to a number")
+        hints = typing.get_type_hints(cls)
+        fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        if part not in fields:
+            hint = difflib.get_close_matches(part, list(fields), n=1)
+            extra = f"; did you mean '{hint[0]}'?" if hint else ""
+            where = f" of '{'.'.join(done)}'" if done else ""
+            allowed = ", ".join(fields)
+            return ("key", f"unknown gain key{where}{extra} (allowed: {allowed})")
+        meta = fields[part].metadata
+        cls = hints[part]
+        if cls == dict[str, dict[str, float]]:
+            cls = _FREE_SECTIONS
+        done.append(part)
+    if cls is not float:
+        return ("key", f"'{key}' is not a single number; expected a path to a number")
+    for op, test, text in _LIMITS:
+        if op in meta and not test(value, meta[op]):
+            return ("value", f"expected a value {text} {meta[op]}, got {value}")
+    return None
+
+
+#: Marker for ``QuadConfig.extra_gains`` (free sections of numbers).
+_FREE_SECTIONS = object()
+_LIMITS = (
+    ("gt", lambda v, b: v > b, "greater than"),
+    ("ge", lambda v, b: v >= b, "at least"),
+    ("lt", lambda v, b: v < b, "less than"),
+    ("le", lambda v, b: v <= b, "at most"),
+)
 
 
 def _value_node(node: yaml.Node | None, key: str) -> yaml.Node | None:

@@ -11,7 +11,7 @@ defaults:
   land_speed_m_s: 0.5
   acceptance_radius_m: 0.2
   yaw_deg: 0.0              # psi = 0: body x along east
-  controller: {name: smc_nn}
+  controller: {name: smc-nn}
 geofence:
   max_altitude_m: 10.0
   radius_m: 20.0

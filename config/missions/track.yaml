@@ -9,7 +9,7 @@ defaults:
   cruise_speed_m_s: 0.8
   acceptance_radius_m: 0.2
   yaw_deg: 0.0
-  controller: {name: smc_nn}
+  controller: {name: smc-nn}
 geofence:
   max_altitude_m: 10.0
   box: {east_m: [-5.0, 12.0], north_m: [-5.0, 5.0]}

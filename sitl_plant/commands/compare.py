@@ -54,6 +54,11 @@ def main(args: argparse.Namespace) -> int:
             results[name] = run_timed(scenario, config, name)
         except ImportError as exc:
             print(f"sitl-plant compare: skipping {name!r}: {exc}", file=sys.stderr)
+        except ValueError as exc:  # the scenario cannot be flown (no onset, no home, ...)
+            print(
+                f"sitl-plant compare: cannot fly scenario {scenario.name!r}: {exc}", file=sys.stderr
+            )
+            return 2
     if not results:
         print("sitl-plant compare: no controller could be built", file=sys.stderr)
         return 2

@@ -32,6 +32,7 @@ import time
 from typing import Any
 
 from autopilot.config import QuadConfig, load_quad_config
+from autopilot.control.base import Cascade
 from autopilot.control.registry import controller_names, make_controller
 from autopilot.yamlio import ConfigError
 from sitl_plant.metrics import AXES, TORQUES
@@ -89,9 +90,11 @@ def load_inputs(args: argparse.Namespace) -> tuple[QuadConfig, Scenario]:
     return config, scenario
 
 
-def run_timed(scenario: Scenario, config: QuadConfig, controller: str) -> tuple[SimResult, float]:
+def run_timed(
+    scenario: Scenario, config: QuadConfig, controller: str | Cascade
+) -> tuple[SimResult, float]:
     """:func:`simulate` plus its wall time [s] (the runner owns the clock)."""
-    ctrl = make_controller(controller, config)
+    ctrl = controller if isinstance(controller, Cascade) else make_controller(controller, config)
     t0 = time.perf_counter()
     result = simulate(scenario, config, ctrl)
     return result, time.perf_counter() - t0
@@ -166,23 +169,16 @@ def thesis_rows(controller: str) -> dict[str, str]:
 
 
 def format_table(header: list[str], rows: list[list[str]]) -> str:
-    """A plain aligned text table."""
+    """A plain aligned text table (first column left-aligned, the others right-aligned)."""
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    lines = [
-        "  ".join(
-            h.ljust(w) if i == 0 else h.rjust(w)
-            for i, (h, w) in enumerate(zip(header, widths, strict=True))
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(
+            c.ljust(w) if i == 0 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
         )
-    ]
-    lines.append("  ".join("-" * w for w in widths))
-    for r in rows:
-        lines.append(
-            "  ".join(
-                c.ljust(w) if i == 0 else c.rjust(w)
-                for i, (c, w) in enumerate(zip(r, widths, strict=True))
-            )
-        )
-    return "\n".join(lines)
+
+    return "\n".join([line(header), "  ".join("-" * w for w in widths), *map(line, rows)])
 
 
 def summary_line(result: SimResult, wall_time_s: float) -> str:
@@ -235,9 +231,14 @@ def main(args: argparse.Namespace) -> int:
         return 2
     controller = args.controller or scenario.controller
     try:
-        result, wall = run_timed(scenario, config, controller)
+        ctrl = make_controller(controller, config)
     except (ImportError, ValueError) as exc:
         print(f"sitl-plant sim: cannot run controller {controller!r}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result, wall = run_timed(scenario, config, ctrl)
+    except ValueError as exc:  # e.g. a mission without a step/path onset, or without home
+        print(f"sitl-plant sim: cannot fly scenario {scenario.name!r}: {exc}", file=sys.stderr)
         return 2
     if args.plot:
         paths = write_plots(scenario, config, result, args.plot)

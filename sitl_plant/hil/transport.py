@@ -27,6 +27,9 @@ from dataclasses import dataclass
 
 _RECV_SIZE = 65536
 _SEND_TIMEOUT_S = 1.0  # a TCP peer that stops reading is dropped after this
+# Reads never wait, even if someone made the socket blocking (it is non-blocking here; a
+# socket with a *timeout* would still wait in Python before recv, so none is ever set).
+_DONTWAIT = socket.MSG_DONTWAIT
 
 
 @dataclass(slots=True)
@@ -169,7 +172,7 @@ class TcpServer:
         if self._cli is None:
             return False
         try:
-            self._cli.sendall(data)  # bounded: the socket has a 1 s timeout
+            _send_all(self._cli, data)
             return True
         except OSError:
             self.counters.send_errors += 1
@@ -187,7 +190,7 @@ class TcpServer:
         if self._cli is not None and self._cli in readable:
             while self._cli is not None:
                 try:
-                    data = self._cli.recv(_RECV_SIZE, socket.MSG_DONTWAIT)
+                    data = self._cli.recv(_RECV_SIZE, _DONTWAIT)
                 except BlockingIOError:
                     break
                 except OSError:
@@ -210,7 +213,7 @@ class TcpServer:
             self.counters.refused_peers += 1
             conn.close()
             return
-        conn.settimeout(_SEND_TIMEOUT_S)  # sendall waits at most this; reads never wait
+        conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._cli = conn
         self.peer = addr[:2]
@@ -326,7 +329,7 @@ class TcpClient:
                     return False
                 time.sleep(0.05)
                 continue
-            sock.settimeout(_SEND_TIMEOUT_S)
+            sock.setblocking(False)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._sock = sock
             self.counters.connects += 1
@@ -336,7 +339,7 @@ class TcpClient:
         if self._sock is None:
             return False
         try:
-            self._sock.sendall(data)
+            _send_all(self._sock, data)
             return True
         except OSError:
             self.counters.send_errors += 1
@@ -354,7 +357,7 @@ class TcpClient:
         out: list[bytes] = []
         while readable and self._sock is not None:
             try:
-                data = self._sock.recv(_RECV_SIZE, socket.MSG_DONTWAIT)
+                data = self._sock.recv(_RECV_SIZE, _DONTWAIT)
             except BlockingIOError:
                 break
             except OSError:
@@ -403,6 +406,22 @@ class CallbackTransport:
 
     def close(self) -> None:
         self._inbox.clear()
+
+
+def _send_all(sock: socket.socket, data: bytes) -> None:
+    """Write all of ``data`` to a non-blocking TCP socket: one ``send`` in the usual
+    case; if the kernel buffer is full, wait for it (at most ``_SEND_TIMEOUT_S``).
+    Raises OSError (incl. TimeoutError) if the peer does not take the bytes."""
+    try:
+        n = sock.send(data)
+    except BlockingIOError:
+        n = 0
+    if n < len(data):
+        sock.settimeout(_SEND_TIMEOUT_S)
+        try:
+            sock.sendall(data[n:])
+        finally:
+            sock.setblocking(False)
 
 
 def _resolve(addr: tuple[str, int]) -> tuple[str, int]:

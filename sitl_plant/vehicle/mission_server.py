@@ -60,35 +60,25 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.mission.mavlink_items import (
+    DO_COMMANDS,
     MAV_CMD_DO_CHANGE_SPEED,
-    MAV_CMD_NAV_LAND,
-    MAV_CMD_NAV_LOITER_TIME,
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    MAV_CMD_NAV_TAKEOFF,
-    MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_MISSION,
+    NAV_COMMANDS,
     MissionItemInt,
 )
 
-MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_TYPE_ALL = 255
 MAV_CMD_DO_JUMP = 177
 
-#: Commands accepted in an upload (anything else: MAV_MISSION_UNSUPPORTED).
-SUPPORTED_COMMANDS = frozenset(
-    {
-        MAV_CMD_NAV_WAYPOINT,
-        MAV_CMD_NAV_LOITER_TIME,
-        MAV_CMD_NAV_RETURN_TO_LAUNCH,
-        MAV_CMD_NAV_LAND,
-        MAV_CMD_NAV_TAKEOFF,
-        MAV_CMD_DO_CHANGE_SPEED,
-    }
-)
+#: Commands accepted in an upload (anything else: MAV_MISSION_UNSUPPORTED): exactly those
+#: :mod:`autopilot.mission.mavlink_items` writes and reads back.
+SUPPORTED_COMMANDS = frozenset(NAV_COMMANDS + DO_COMMANDS)
 _POSITIONLESS_NAV = frozenset({MAV_CMD_NAV_RETURN_TO_LAUNCH})
 _INT_FRAMES = (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 #: INT frame -> legacy float frame, for answering a legacy MISSION_REQUEST

@@ -277,6 +277,7 @@ class VirtualPixhawk:
         self._mission_seq_sent = -1
         self._takeoff_alt_amsl: float | None = None
         self.params_dirty = False
+        self._home_changed = False
 
     # ================================================================= HIL side
     def hil_greeting(self) -> list[bytes]:
@@ -310,16 +311,19 @@ class VirtualPixhawk:
             _counter(self.counts, "hil_bad_frames", res.n_bad)
         for msg in res.messages:
             mid = msg.get_msgId()
-            if mid == M.MAVLINK_MSG_ID_HIL_SENSOR:
-                self._on_hil_sensor(msg)
-            elif mid == M.MAVLINK_MSG_ID_HIL_GPS:
-                self._on_hil_gps(msg)
-            elif mid == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-                self._on_hil_state(msg)
-            elif mid in (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_ACK):
-                pass
-            else:
-                _counter(self.counts, "hil_unexpected")
+            try:
+                if mid == M.MAVLINK_MSG_ID_HIL_SENSOR:
+                    self._on_hil_sensor(msg)
+                elif mid == M.MAVLINK_MSG_ID_HIL_GPS:
+                    self._on_hil_gps(msg)
+                elif mid == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                    self._on_hil_state(msg)
+                elif mid in (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_ACK):
+                    pass
+                else:
+                    _counter(self.counts, "hil_unexpected")
+            except (ValueError, TypeError, OverflowError, ZeroDivisionError):
+                _counter(self.counts, "hil_bad_fields")
         out.extend(self._hil_out)
         self._hil_out.clear()
         return out
@@ -331,6 +335,12 @@ class VirtualPixhawk:
         if self._pending is not None:  # the plant re-sent the frame we are holding
             _counter(self.counts, "hil_resent_frames")
             return
+        if self.time_usec is not None and time_usec < self.time_usec - 1_000_000:
+            # a simulator restarted from zero (PX4 would reboot): restart our clock
+            _counter(self.counts, "hil_clock_restarts")
+            self.time_usec = None
+            self._ls_frames.clear()
+            self._ls_queue.clear()
         if self.time_usec is not None and time_usec <= self.time_usec:
             if time_usec == self.time_usec:  # re-sent frame (the plant timed out)
                 if self._last_reply is not None:
@@ -507,6 +517,7 @@ class VirtualPixhawk:
     def _set_home(self) -> None:
         self.home_enu = self.state.pos_enu_m
         self.home_geo = GeoOrigin(*self._geo(self.home_enu))
+        self._home_changed = True  # PX4 sends HOME_POSITION at once when home moves
 
     def _geo(self, pos_enu: Vec3) -> tuple[float, float, float]:
         o = self.origin
@@ -615,6 +626,11 @@ class VirtualPixhawk:
     def _telemetry(self, t: float) -> None:
         self._flush_events()
         due_any = {name: ln.scheduler.due(t) for name, ln in self.links.items()}
+        if self._home_changed:
+            self._home_changed = False
+            for ids in due_any.values():
+                if M.MAVLINK_MSG_ID_HOME_POSITION not in ids:
+                    ids.append(M.MAVLINK_MSG_ID_HOME_POSITION)
         if not any(due_any.values()):
             return
         snap = self._snapshot()
@@ -681,6 +697,9 @@ class VirtualPixhawk:
             except (ValueError, TypeError, OverflowError, struct_error) as exc:
                 _counter(self.counts, "bad_fields")
                 LOG.debug("message %s rejected: %s", msg.get_type(), exc)
+            except Exception:  # untrusted input must never stop the vehicle
+                _counter(self.counts, "message_errors")
+                LOG.exception("error handling %s", msg.get_type())
         self._flush_events()
         return self.drain(name)
 
@@ -1081,6 +1100,7 @@ def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
         return 2
     peers: dict[str, tuple[str, int] | None] = {name: None for name in links}
     hil_peer: tuple[str, int] | None = None
+    hil_rx_at = 0.0
     held_since: float | None = None
     wall_timeout = float(getattr(args, "lockstep_wall_timeout", 0.5))
     LOG.info("virtual Pixhawk up: HIL %s, links %s", hil_tcp or args.hil_udp, list(links))
@@ -1143,11 +1163,18 @@ def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
                                     data, addr = s.recvfrom(65536)
                                 except BlockingIOError:
                                     break
+                                now = time.monotonic()
                                 if hil_peer is None:
                                     hil_peer = addr
                                 elif addr != hil_peer:
-                                    _counter(vp.counts, "hil_foreign_datagrams")
-                                    continue
+                                    if now - hil_rx_at < 2.0:
+                                        _counter(vp.counts, "hil_foreign_datagrams")
+                                        continue
+                                    # the first peer fell silent: a new simulator
+                                    hil_peer = addr
+                                    _counter(vp.counts, "hil_new_peers")
+                                    send_hil(vp.hil_greeting())
+                                hil_rx_at = now
                                 send_hil(vp.handle_hil(data))
                     except OSError:
                         _counter(vp.counts, "hil_recv_errors")
