@@ -89,11 +89,13 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     att_alpha_rp: 6.0
     att_beta_rp: 20.0
     att_phi_rp: 0.5
-    att_alpha_yaw: 4.0
-    att_beta_yaw: 20.0
-    att_phi_yaw: 0.5
+    att_alpha_yaw: 2.0                  # yaw 4 / 20 / 0.5 -> 2 / 4 / 1.0: U4 chattering 0.021 -> 0.008
+    att_beta_yaw: 4.0
+    att_phi_yaw: 1.0
     att_ref_omega: 20.0
     att_raw_angles: 1.0
+    lag_filter_s: 0.0                   # lead-lag pole T_f [s]; 0 = pure lead (perfect state)
+    int_band_m: 0.05                    # integrate only while |e| <= 5 cm (gust: no wind-up)
     tilt_max_deg: 40.0
     use_integral: 1.0
     use_beta_nn: 1.0

@@ -40,7 +40,30 @@ EXAMPLES = ("step", "track", "survey", "global_square")
 HOME = Home(47.397742, 8.545594, 488.0)
 
 
-class MissionTestVehicle:
+class _Background:
+    """A UDP helper whose ``_run`` loop runs in a daemon thread while in a ``with`` block."""
+
+    _sockets: tuple[socket.socket, ...] = ()
+
+    def _init_thread(self) -> None:
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        for sock in self._sockets:
+            sock.close()
+
+
+class MissionTestVehicle(_Background):
     """Test-only vehicle: heartbeat, version, home, command acks, and the mission server."""
 
     def __init__(self, gcs_port: int, home: Home = HOME, sysid: int = 1, compid: int = 1):
@@ -53,17 +76,8 @@ class MissionTestVehicle:
         self.mav.robust_parsing = True
         self.server = MissionServer(sysid, compid)
         self.lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.sock.close()
+        self._sockets = (self.sock,)
+        self._init_thread()
 
     def send(self, msg) -> None:
         buf = msg.pack(self.mav)
@@ -125,7 +139,7 @@ class MissionTestVehicle:
             self.send(o)
 
 
-class LossyProxy:
+class LossyProxy(_Background):
     """UDP proxy between a client port and the vehicle, dropping datagrams at random."""
 
     def __init__(self, gcs_port: int, loss: float, seed: int):
@@ -140,18 +154,8 @@ class LossyProxy:
         self.rng = random.Random(seed)
         self.dropped = 0
         self.passed = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.front.close()
-        self.back.close()
+        self._sockets = (self.front, self.back)
+        self._init_thread()
 
     def _run(self):
         while not self._stop.is_set():
