@@ -216,6 +216,8 @@ class Daemon:
         )
         self.period_s = 1.0 / cfg.rate_hz
         self.link_dead_s = 5.0
+        self.invalid_streak = 0
+        self.max_invalid_s = 0.5  # invalid controller output for longer: CONTROLLER_FAULT
         # Telemetry paces the stream; this timer only fills in when frames are late or slower
         # than the rate (1.5 periods, so a slightly late frame does not cause a double send).
         self.fallback_s = 1.5 * self.period_s
@@ -425,6 +427,12 @@ class Daemon:
     def _mission_setpoint(self, state: VehicleState, t_ms: int) -> C.AttitudeSetpoint:
         assert self.mission_t0 is not None
         t_m = state.t_s - self.mission_t0
+        if t_m < -0.5:  # the vehicle clock went backwards (reboot / estimator restart)
+            self._abort_in_flight(
+                f"vehicle clock went back {-t_m:.2f} s before the mission start (reboot?)",
+                O.ExitCode.FLIGHT_ABORTED,
+            )
+            return C.level_setpoint(t_ms, state.euler_rad[2], self.thrust.hover_thrust_norm)
         r = self.ref.sample(max(0.0, t_m))
         ax, ay, az = self.anchor_enu
         ref = Reference(
@@ -450,6 +458,15 @@ class Daemon:
             self.interventions += 1
             for e in events:
                 self._event(e)
+        if not cmd.valid or "invalid_command_replaced_by_level_hover" in events:
+            self.invalid_streak += 1
+            if self.invalid_streak * self.period_s > self.max_invalid_s:
+                self._abort_in_flight(
+                    f"controller output invalid for {self.invalid_streak} steps",
+                    O.ExitCode.CONTROLLER_FAULT,
+                )
+        else:
+            self.invalid_streak = 0
         self._last_cmd, self._last_ref = cmd, r
         self._last_internals = dict(self.position.internals())
         self._log_row(state, t_m, r, cmd, sp, bool(events))
@@ -601,6 +618,11 @@ class Daemon:
                     )
                 )
             )
+
+    def _abort_in_flight(self, reason: str, code: O.ExitCode) -> None:
+        """Hand the vehicle to LOITER (LAND below 0.5 m) and end with ``code``."""
+        mode = self._safe_mode("AUTO.LOITER")
+        self._do(self.sm.handle(O.Abort(self.mono(), reason, mode, code, O.Stream.HOLD)))
 
     def _altitude_m(self) -> float:
         st = self.tel.vehicle_state()
@@ -815,7 +837,7 @@ class Daemon:
             "metrics": m["metrics"] if m else None,
             "max_tilt_deg": m["max_tilt_deg"] if m else None,
             "chattering": None,
-            "metrics_note": None if m else "metric functions unavailable (autopilot.metrics)",
+            "metrics_note": None if m else "no telemetry after the step onset",
             "link": {
                 "url": self.cfg.url,
                 "vehicle_sysid": self.cfg.sysid,

@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from autopilot.metrics import flight_metrics
+
 BASE_COLUMNS = (
     "t_s",
     "t_mission_s",
@@ -119,15 +121,6 @@ def load_flight(log_dir: str | Path) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
-def _metrics_module() -> Any | None:
-    """The shared pure metric functions (autopilot.metrics), if present."""
-    try:
-        import autopilot.metrics as m  # type: ignore[import-not-found]
-    except ImportError:
-        return None
-    return m
-
-
 def step_metrics(
     arr: dict[str, np.ndarray],
     t_onset_s: float,
@@ -138,10 +131,9 @@ def step_metrics(
     """``{"metrics": {x, y, z}, "max_tilt_deg", "chattering"}`` as ``sitl-plant sim --json``.
 
     Uses the mission-time window [0, t_end_s]; the onset is in mission time.
-    Returns None if the shared metric functions are unavailable or the log is short.
+    Returns None if the log holds nothing after the onset.
     """
-    mod = _metrics_module()
-    if mod is None or "t_mission_s" not in arr or arr["t_mission_s"].size == 0:
+    if "t_mission_s" not in arr or arr["t_mission_s"].size == 0:
         return None
     t = arr["t_mission_s"]
     mask = np.isfinite(t) & (t >= 0.0)
@@ -153,7 +145,7 @@ def step_metrics(
     ref = np.stack([arr[f"ref_pos_enu_m_{a}"][mask] for a in "xyz"], axis=1)
     eul = np.stack([arr[f"euler_rad_{a}"][mask] for a in ("phi", "theta", "psi")], axis=1)
     torque = np.zeros_like(pos)  # PX4 owns U2..U4 in offboard attitude mode
-    fm = mod.flight_metrics(t[mask], pos, ref, eul, torque, t_onset_s, hold_enu_m, band_m)
+    fm = flight_metrics(t[mask], pos, ref, eul, torque, t_onset_s, hold_enu_m, band_m)
     return {
         "metrics": {k: v.as_dict() for k, v in fm.axes.items()},
         "max_tilt_deg": fm.max_tilt_deg,

@@ -95,7 +95,8 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     att_ref_omega: 20.0
     att_raw_angles: 1.0
     lag_filter_s: 0.0                   # lead-lag pole T_f [s]; 0 = pure lead (perfect state)
-    int_band_m: 0.05                    # integrate only while |e| <= 5 cm (gust: no wind-up)
+    int_band_m: 0.05                    # sigma pauses while |e| > 5 cm (a gust: no wind-up) ...
+    int_hold_s: 1.5                     # ... for up to 1.5 s (a lasting wind is integrated)
     tilt_max_deg: 40.0
     use_integral: 1.0
     use_beta_nn: 1.0

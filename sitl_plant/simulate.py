@@ -34,10 +34,10 @@ from autopilot.control.allocation import Allocator
 from autopilot.control.base import Cascade
 from autopilot.control.registry import make_controller
 from autopilot.frames import quat_rotate_inverse
+from autopilot.metrics import FlightMetrics, flight_metrics
 from autopilot.mission.reference import MissionReference
 from autopilot.types import RotorCommand
 from sitl_plant import dynamics
-from sitl_plant.metrics import FlightMetrics, flight_metrics
 from sitl_plant.scenario import Scenario, build_environment, build_plant_params
 
 #: Position error [m] beyond which a run is declared diverged.

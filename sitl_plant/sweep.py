@@ -402,6 +402,15 @@ def ablation_variants() -> list[tuple[str, dict[str, float]]]:
         ("full, tilt 12 deg", {"tilt_max_deg": 12.0}),
         ("full - antiwindup, tilt 12 deg", {"tilt_max_deg": 12.0, "use_antiwindup": 0.0}),
     ]
+    # the later additions (docs/beyond-thesis.md, "Round 2"), each undone / varied alone
+    out += [
+        ("full - integral band", {"int_band_m": 0.0}),
+        ("full, yaw gains 4/20/0.5", {"att_alpha_yaw": 4.0, "att_beta_yaw": 20.0,
+                                      "att_phi_yaw": 0.5}),
+        ("full, lead-lag T_f 10 ms", {"lag_filter_s": 0.01}),
+        ("full, tilt 25 deg", {"tilt_max_deg": 25.0}),
+        ("full, tilt 20 deg", {"tilt_max_deg": 20.0}),
+    ]  # fmt: skip
     return out
 
 

@@ -6,11 +6,10 @@ import math
 from pathlib import Path
 
 import pytest
+from conftest import CONFIG
 
 from autopilot.config import load_quad_config
 from autopilot.yamlio import ConfigError
-
-from conftest import CONFIG
 
 GOOD = (CONFIG / "quad_thesis.yaml").read_text()
 

@@ -161,14 +161,14 @@ def test_full_flight_lands_and_disarms(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_lockstep_vehicle_answers_every_frame_with_its_time():
-    """GIVEN a lockstep vehicle THEN setpoints echo the frame time; faster than real time."""
+    """GIVEN a lockstep vehicle THEN every setpoint echoes a frame time and no armed frame
+    ever waited for its answer until the vehicle's wall-clock release."""
     res, vlog, v = fly(vehicle={"lockstep": True})
     assert res.code == ExitCode.OK, res.message
     assert res.summary["link"]["frame_synced"] is True
-    # the mission (about 6 s of vehicle time) took less wall time than vehicle time
-    sps = vlog.setpoints
-    wall = sps[-1][0] - sps[0][0]
-    assert v.t > wall
+    frames_ms = set(vlog.telemetry_ms)
+    assert all(m.time_boot_ms in frames_ms for _, m in vlog.setpoints)
+    assert vlog.lockstep_timeouts == 0
 
 
 @pytest.mark.timeout(60)

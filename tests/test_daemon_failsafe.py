@@ -354,3 +354,35 @@ def test_second_sigint_exits_at_once_after_asking_for_the_hand_back(tmp_path):
     assert "second signal" in err
     # the hand-back request (DO_SET_MODE main mode 4 = AUTO) went out before the exit
     assert any(c == 176 and int(prm[1]) == 4 for _, c, prm in vlog.commands)
+
+
+class NanAfter(PdPosition):
+    """A controller that breaks down (NaN forever) once airborne."""
+
+    def update(self, t_s, state, ref):
+        cmd = super().update(t_s, state, ref)
+        if state.pos_enu_m[2] > 0.8:
+            return AttitudeCommand(math.nan, cmd.euler_rad)
+        return cmd
+
+
+@pytest.mark.timeout(60)
+def test_persistently_invalid_controller_hands_back():
+    res, vlog, v = fly(mission_text=HOVER_MISSION, position=NanAfter(_quad()))
+    assert res.code == ExitCode.CONTROLLER_FAULT, res.message
+    assert vlog.bad_setpoints == 0
+    assert [m for _, m in vlog.mode_requests][-1] == "AUTO.LOITER" and v.mode == "AUTO.LOITER"
+
+
+@pytest.mark.timeout(60)
+def test_vehicle_clock_going_back_aborts():
+    def during(d, v):
+        assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.0, 15.0)
+        v.t = 1.0  # the vehicle "reboots" its clock in flight (mission began near t = 4 s)
+
+    res, vlog, v = fly(
+        mission_text=HOVER_MISSION, during=during, vehicle={"lockstep": False, "speed": 2.0}
+    )
+    assert res.code == ExitCode.FLIGHT_ABORTED, res.message
+    assert "clock went back" in res.message
+    assert v.mode in ("AUTO.LOITER", "AUTO.LAND")

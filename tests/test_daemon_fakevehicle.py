@@ -48,6 +48,7 @@ class VehicleLog:
     mode_requests: list = field(default_factory=list)  # (sim_t, mode name)
     telemetry_times: list = field(default_factory=list)  # wall time of each frame sent
     telemetry_ms: list = field(default_factory=list)  # its time_boot_ms
+    lockstep_timeouts: int = 0  # armed frames released without their answer
 
 
 class FakeVehicle:
@@ -387,6 +388,8 @@ class FakeVehicle:
                 if time.monotonic() - wall_next < 0.5:
                     time.sleep(0.0002)
                     continue
+                if self.armed:
+                    self.log.lockstep_timeouts += 1
             self._physics(dt)
             self.t += dt
             frame += 1

@@ -78,7 +78,7 @@ def flight(tmp_path_factory):
 
 
 def _flight_metrics(log: Path, summary: dict):
-    from sitl_plant.metrics import flight_metrics
+    from autopilot.metrics import flight_metrics
 
     with np.load(log / "flight.npz") as z:
         a = {k: z[k] for k in z.files}
@@ -126,9 +126,9 @@ def test_step_metrics_match_in_process_simulation(flight):
         assert a.reach_s is not None, f"{axis} never settles in the 0.02 m band"
         assert abs(a.reach_s - s["reach_s"]) <= 0.15 * s["reach_s"], (axis, a.reach_s, s["reach_s"])
         assert abs(a.sse_m - s["sse_m"]) <= 0.01, (axis, a.sse_m, s["sse_m"])
-    if summary["metrics"] is not None:  # once the metric functions live in autopilot
-        for axis in "xyz":
-            assert summary["metrics"][axis]["reach_s"] == pytest.approx(fm.axes[axis].reach_s)
+    assert summary["metrics"] is not None, summary.get("metrics_note")
+    for axis in "xyz":
+        assert summary["metrics"][axis]["reach_s"] == pytest.approx(fm.axes[axis].reach_s)
 
 
 class _Proxy:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sitl_plant.metrics import axis_metrics, chattering_index, flight_metrics, reach_time
+from autopilot.metrics import axis_metrics, chattering_index, flight_metrics, reach_time
 
 
 def test_reach_time_of_exponential_is_analytic():

@@ -75,8 +75,9 @@ def test_zero_error_gives_hover_thrust_and_zero_torque(quad_config):
 
 def test_integral_removes_a_constant_offset(quad_config):
     # GIVEN the vehicle held 5 cm below the reference, at rest
-    on = SmcNnPlusPosition(quad_config, SmcNnPlusGains(use_smooth_ref=0.0))
-    off = SmcNnPlusPosition(quad_config, SmcNnPlusGains(use_smooth_ref=0.0, use_integral=0.0))
+    g = SmcNnPlusGains(use_smooth_ref=0.0, int_band_m=0.0)  # integrate at any error
+    on = SmcNnPlusPosition(quad_config, g)
+    off = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_integral=0.0))
     st = _state(pos=(0.0, 0.0, 1.95))
     ref = Reference(0.0, (0.0, 0.0, 2.0))
     for k in range(2000):
@@ -88,8 +89,48 @@ def test_integral_removes_a_constant_offset(quad_config):
     assert off.sigma == [0.0, 0.0, 0.0]
 
 
+def test_integral_band_pauses_sigma_beyond_it_for_the_hold_time(quad_config):
+    # GIVEN the 5 cm band and a 1.5 s hold: 3 cm off integrates, 8 cm off (a gust) pauses
+    g = SmcNnPlusGains(use_smooth_ref=0.0, int_band_m=0.05, int_hold_s=1.5)
+    near, far = SmcNnPlusPosition(quad_config, g), SmcNnPlusPosition(quad_config, g)
+    free = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_antiwindup=0.0))
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    for k in range(1000):
+        near.update(k * 0.001, _state(pos=(0.0, 0.0, 1.97)), ref)
+        far.update(k * 0.001, _state(pos=(0.0, 0.0, 1.92)), ref)
+        free.update(k * 0.001, _state(pos=(0.0, 0.0, 1.92)), ref)
+    assert near.sigma[2] == pytest.approx(0.03 * 0.999, rel=1e-3)
+    assert far.sigma == [0.0, 0.0, 0.0]
+    # the band is part of the anti-windup: without it sigma integrates at any error
+    assert free.sigma[2] == pytest.approx(0.08 * 0.999, rel=1e-3)
+    # an offset that persists past the hold (a constant wind) is integrated: no lock-out
+    for k in range(1000, 2500):
+        far.update(k * 0.001, _state(pos=(0.0, 0.0, 1.92)), ref)
+    assert far.sigma[2] == pytest.approx(0.08 * 1.0, rel=1e-2)  # from t = 1.5 s to 2.5 s
+
+
+def test_lead_lag_filter_bounds_the_lead_gain(quad_config):
+    # a jump of the demand is led by T_m / dt without the filter, (T_m - T_f) / (T_f + dt)
+    # with it: the high-frequency gain of the lag compensation is bounded
+    t_m = quad_config.airframe.motor.time_constant_s
+    ixx = quad_config.airframe.inertia_kg_m2[0]
+    out = {}
+    for t_f in (0.0, 0.01):
+        g = SmcNnPlusGains(lag_filter_s=t_f)
+        att = SmcNnPlusAttitude(quad_config, g)
+        att.update(0.0, _state(), AttitudeCommand(10.0, (0.0, 0.0, 0.0)))
+        tq = att.update(0.001, _state(), AttitudeCommand(10.0, (0.001, 0.0, 0.0)))
+        u = g.att_beta_rp * g.att_alpha_rp * 0.001 / g.att_phi_rp  # inside the layer
+        out[t_f] = (tq.torque_flu_n_m[0], u)
+    tq0, u = out[0.0]
+    assert tq0 == pytest.approx(ixx * (u + t_m / 0.001 * u), rel=1e-9)
+    tq1, u = out[0.01]
+    assert tq1 == pytest.approx(ixx * (u + (t_m - 0.01) * (0.001 / 0.011) * u / 0.001), rel=1e-9)
+    assert tq1 < tq0 / 8
+
+
 def test_antiwindup_freezes_the_integral_while_tilt_saturates(quad_config):
-    g = SmcNnPlusGains(use_smooth_ref=0.0, tilt_max_deg=5.0)
+    g = SmcNnPlusGains(use_smooth_ref=0.0, tilt_max_deg=5.0, int_band_m=0.0)  # no band
     aw = SmcNnPlusPosition(quad_config, g)
     wind = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_antiwindup=0.0))
     st = _state()
@@ -172,7 +213,8 @@ def runs():
         out[("smc-nn-plus", sc)] = simulate(load_scenario(sc), cfg, "smc-nn-plus")
     for name in ("smc-nn", "se3", "smc", "pid"):
         out[(name, "step-gust")] = simulate(load_scenario("step-gust"), cfg, name)
-    out[("smc-nn", "step")] = simulate(load_scenario("step"), cfg, "smc-nn")
+    for sc in ("step", "step-mass120", "step-wind"):
+        out[("smc-nn", sc)] = simulate(load_scenario(sc), cfg, "smc-nn")
     return out
 
 
@@ -198,11 +240,31 @@ def test_plus_meets_the_goals(runs, scenario):
 
 
 @pytest.mark.slow
-def test_plus_chatters_no_more_than_thesis_smc_nn_on_step(runs):
-    plus = runs[("smc-nn-plus", "step")].metrics.chattering
-    thesis = runs[("smc-nn", "step")].metrics.chattering
+@pytest.mark.parametrize("scenario", ["step", "step-wind"])
+def test_plus_chatters_no_more_than_thesis_smc_nn(runs, scenario):
+    plus = runs[("smc-nn-plus", scenario)].metrics.chattering
+    thesis = runs[("smc-nn", scenario)].metrics.chattering
     for k in ("U2", "U3", "U4"):
         assert plus[k] <= thesis[k]
+
+
+#: (scenario) -> tuned chattering U2 / U3 / U4 [N m/s] of smc-nn-plus (docs/beyond-thesis.md)
+#: + 10 %: a regression fails. On step-mass120 (U2, U3, U4) and step-gust (U3) it is above
+#: the thesis SMC-NN's (documented, not met): these bands keep it from growing further.
+CHATTER_MAX = {
+    "step": (0.0473, 0.0449, 0.0091),
+    "step-mass120": (0.0422, 0.0389, 0.0095),
+    "step-wind": (0.0482, 0.0485, 0.0090),
+    "step-gust": (0.0475, 0.248, 0.0092),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", sorted(CHATTER_MAX))
+def test_plus_chattering_stays_within_its_band(runs, scenario):
+    ch = runs[("smc-nn-plus", scenario)].metrics.chattering
+    for k, hi in zip(("U2", "U3", "U4"), CHATTER_MAX[scenario], strict=True):
+        assert ch[k] <= hi, k
 
 
 @pytest.mark.slow
@@ -217,7 +279,10 @@ def test_plus_has_the_best_gust_recovery(runs):
         start = 10.0  # config/scenarios/step-gust.yaml: gust at t = 10 s for 1 s
         rec[name] = gust_recovery(log.t_s, log.pos_enu_m, log.ref_pos_enu_m, start)
     plus = rec.pop("smc-nn-plus")
-    assert plus.recover_s is not None and plus.peak_m < 0.09  # tuned: 0.069 m
+    assert plus.peak_m < 0.085  # tuned: 0.078 m
+    assert plus.recover_s is not None and plus.recover_s < 1.5  # tuned: 1.40 s
     for name, other in rec.items():
         assert plus.peak_m < other.peak_m, name
         assert plus.iae_m_s < other.iae_m_s, name
+        # back in the +-0.02 m band sooner than every other controller (se3: 2.02 s)
+        assert other.recover_s is None or plus.recover_s < other.recover_s, name

@@ -121,3 +121,14 @@ def test_trigger_odometry_is_complete_but_not_evidence_of_lockstep():
     assert trig.should_act(tel, 0.0, True) and not trig.synced
     tel.on_attitude(att(0.02), 0.0)
     assert trig.should_act(tel, 0.0, True)  # no waiting for a position half
+
+
+def test_trigger_follows_a_clock_that_went_back_after_reanchoring():
+    tel, trig = TelemetryState(TelemetryGates(reanchor_after=1)), FrameTrigger()
+    tel.on_position(pos(5.0), 0.0)
+    tel.on_attitude(att(5.0), 0.0)
+    assert trig.should_act(tel, 0.0, True)
+    tel.on_position(pos(1.0), 0.01)  # re-anchored at once (reanchor_after=1)
+    tel.on_attitude(att(1.0), 0.01)
+    assert tel.vehicle_state().t_s == 1.0
+    assert trig.should_act(tel, 0.01, True)

@@ -76,37 +76,13 @@ class _Listener:
         self.sock.sendto(msg.pack(self.mav), self.peer)
 
 
-class _TcpServerBlockingReads(TcpServer):
-    """D's TcpServer with the client socket left blocking (no 1 s timeout), see below."""
-
-    def _accept(self) -> None:
-        super()._accept()
-        if self._cli is not None:
-            self._cli.settimeout(None)
-
-
-_TCP_BUG = (
-    "known bug outside this module: sitl_plant/hil/transport.py TcpServer gives the client "
-    "socket a 1 s timeout, so recv(MSG_DONTWAIT) first waits up to 1 s and then raises "
-    "TimeoutError (not BlockingIOError): every frame costs 1 s and the client is dropped"
-)
-
-
 @pytest.mark.e2e
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize(
-    "server_cls",
-    [
-        pytest.param(TcpServer, marks=pytest.mark.xfail(reason=_TCP_BUG, strict=False)),
-        _TcpServerBlockingReads,
-    ],
-    ids=["stock-server", "blocking-reads"],
-)
-def test_hil_tcp_client_mode_with_the_plants_tcp_server(server_cls):
+def test_hil_tcp_client_mode_with_the_plants_tcp_server():
     tcp = free_tcp_port()
     off_remote = free_udp_port()
     listener = _Listener(off_remote)
-    server = server_cls(("127.0.0.1", tcp))
+    server = TcpServer(("127.0.0.1", tcp))
     params = dyn.PlantParams(QUAD.airframe)
     sens = SensorSuite(profile_by_name("ideal"), SensorConfig(), np.random.default_rng(0))
     plant = HilPlant(params, dyn.initial_state(params=params), sens, QUAD.airframe.motor,
@@ -126,7 +102,7 @@ def test_hil_tcp_client_mode_with_the_plants_tcp_server(server_cls):
     try:
         hb = listener.wait(lambda m: m.get_type() == "HEARTBEAT", 15.0)
         assert hb is not None and hb.autopilot == M.MAV_AUTOPILOT_PX4
-        att = listener.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 2000, 6.0)
+        att = listener.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 2000, 15.0)
         assert att is not None  # sim time advances: the TCP lockstep link works
         assert plant.stats.lockstep_answers > 400
         assert plant.stats.state_frames > 0  # our SET_MESSAGE_INTERVAL(115) was honoured

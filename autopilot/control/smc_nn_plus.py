@@ -35,14 +35,21 @@ of ``docs/beyond-thesis.md`` runs from code (``python benchmarks/sweep.py ablati
 ``use_antiwindup``
     Thrust and tilt limits without wind-up: sigma integrates only while the axis is not
     saturated in the direction of its error (conditional integration), |k_i sigma| is
-    clipped to ``int_max_*``, and when the tilt limit cuts the horizontal demand U1 is
-    recomputed to keep the vertical one (altitude first). Off: sigma integrates freely
-    and U1 is eq. 3.16 of the unlimited demand.
+    clipped to ``int_max_*``, and sigma pauses while |e| > ``int_band_m`` for less than
+    ``int_hold_s`` (conditional integration: a gust or a transient far from the
+    reference is left to the sliding law instead of being stored in sigma and unwound
+    afterwards; an offset that persists, a constant wind, is integrated after the hold,
+    so the band cannot lock the integral out; ``int_band_m`` = 0: no band),
+    and when the tilt limit cuts the horizontal demand U1 is recomputed to keep the
+    vertical one (altitude first). Off: sigma integrates freely and U1 is eq. 3.16 of the
+    unlimited demand.
 ``use_lag_comp`` (boundary-layer attitude loop only)
     The rotors follow their command with the motor time constant T_m (config
     ``airframe.motor.time_constant_s``), which leaves the attitude loop little phase
     margin. The demanded angular acceleration u is sent as u + T_m u' (a lead that
-    cancels the nominal lag; u' is the difference of two updates).
+    cancels the nominal lag; u' is the difference of two updates). Its high-frequency
+    gain is T_m / dt (76 at 1 kHz): with an estimated (noisy) state set ``lag_filter_s``
+    = T_f > 0, which makes it the lead-lag (1 + T_m s) / (1 + T_f s), gain T_m / T_f.
 
 Tilt limit: ``tilt_max_deg`` (default 40 deg, not the thesis's 12 deg: the 12 deg of
 section 5.2 guards the Euler singularity at 90 deg, and 12 deg cannot even hold a 3 N
@@ -99,7 +106,10 @@ class SmcNnPlusGains:
     ``leak`` [1/s] pull back to nominal, ``nn_a`` the tanh shape a of eq. 3.21.
     Attitude loop (``_rp`` roll/pitch, ``_yaw``): ``att_alpha`` [1/s], ``att_beta``
     [rad/s^2], ``att_phi`` [rad/s] boundary-layer width; ``att_ref_omega`` [rad/s] is the
-    2nd-order attitude-reference frequency. ``tilt_max_deg`` [deg]. Flags: see module doc.
+    2nd-order attitude-reference frequency. ``tilt_max_deg`` [deg]. ``lag_filter_s`` [s]
+    pole of the lag compensation (0 = pure lead), ``int_band_m`` [m] conditional-
+    integration band (0 = none; part of the anti-windup), ``int_hold_s`` [s] how long an
+    error beyond the band pauses the integral. Flags: see module doc.
     """
 
     alpha_xy: float = _f(4.0, _POS)
@@ -130,6 +140,7 @@ class SmcNnPlusGains:
     att_raw_angles: float = _f(1.0, _FLAG)
     lag_filter_s: float = _f(0.0, _NONNEG)
     int_band_m: float = _f(0.05, _NONNEG)
+    int_hold_s: float = _f(1.5, _NONNEG)
     tilt_max_deg: float = _f(40.0, {"gt": 0.0, "lt": 80.0})
     use_integral: float = _f(1.0, _FLAG)
     use_beta_nn: float = _f(1.0, _FLAG)
@@ -309,13 +320,14 @@ class _Axis:
 
     __slots__ = (
         "ref", "alpha0", "beta0", "ki", "lim", "ga", "gb", "alo", "ahi", "blo", "bhi",
-        "leak", "kind", "nn_a", "band", "alpha", "beta", "sigma", "sat",
+        "leak", "kind", "nn_a", "band", "hold", "out_s", "alpha", "beta", "sigma", "sat",
     )  # fmt: skip
 
-    def __init__(self, ref, alpha0, beta0, ki, lim, ga, gb, lo, hi, leak, kind, nn_a, band):
+    def __init__(self, ref, alpha0, beta0, ki, lim, ga, gb, lo, hi, leak, kind, nn_a, band, hold):
         self.ref = ref
         self.leak, self.kind, self.nn_a = leak, kind, nn_a
-        self.band = band if band > 0.0 else math.inf  # integrate only while |e| <= band
+        self.band = band if band > 0.0 else math.inf  # pause sigma while |e| > band ...
+        self.hold = hold  # ... for at most this long [s]
         self.alpha0, self.beta0, self.ki, self.lim = alpha0, beta0, ki, lim
         self.ga, self.gb = ga, gb  # learning rates, 0 = no adaptation
         self.alo, self.ahi = lo * alpha0, hi * alpha0
@@ -324,6 +336,7 @@ class _Axis:
 
     def reset(self) -> None:
         self.alpha, self.beta, self.sigma, self.sat = self.alpha0, self.beta0, 0.0, 0
+        self.out_s = 0.0  # time the error has been beyond the band [s]
         self.ref.reset()
 
     def step(
@@ -344,7 +357,13 @@ class _Axis:
         if k_i > 0.0 and dt > 0.0:
             sa = self.sat
             band = self.band
-            if not (flags & 2 and sa != 0 and sa * e > 0.0) and -band <= e <= band:
+            if -band <= e <= band:
+                self.out_s = 0.0
+                far = False
+            else:  # beyond the band: pause until the error has persisted for `hold`
+                self.out_s += dt
+                far = self.out_s < self.hold
+            if not (flags & 2 and sa != 0 and sa * e > 0.0) and not far:
                 sig = self.sigma + e * dt  # integral of the error
                 lim = self.lim  # inf without anti-windup
                 self.sigma = lim if sig > lim else (-lim if sig < -lim else sig)
@@ -430,6 +449,7 @@ class SmcNnPlusPosition:
                 self.kind,
                 g.nn_a,
                 g.int_band_m if self.antiwindup else 0.0,
+                g.int_hold_s,
             )
             for i in range(3)
         )

@@ -224,6 +224,10 @@ class FrameTrigger:
         assert tel.pos is not None and tel.att is not None
         tp, ta = tel.pos.t_boot_s, tel.att.t_boot_s
         newest = max(tp, ta)
+        if newest < self.last_acted_t - 1.0:
+            # the gates re-anchored on a vehicle clock that went back: follow it (the
+            # runner sees the time jump and decides what to do)
+            self.last_acted_t = -math.inf
         if newest <= self.last_acted_t:
             return False
         if tp == ta:

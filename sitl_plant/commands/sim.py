@@ -13,7 +13,7 @@
 
 (``null`` for a reach never held, an axis without a step, or a non-finite number;
 ``status`` is ``ok``, ``diverged`` or ``invalid_command``; definitions in
-:mod:`sitl_plant.metrics`).
+:mod:`autopilot.metrics`).
 
 ``--set key.path=value`` overrides the quad config (``config/quad_thesis.yaml``); a key
 starting with ``scenario.`` overrides the scenario file instead
@@ -34,8 +34,8 @@ from typing import Any
 from autopilot.config import QuadConfig, load_quad_config
 from autopilot.control.base import Cascade
 from autopilot.control.registry import controller_names, make_controller
+from autopilot.metrics import AXES, TORQUES
 from autopilot.yamlio import ConfigError
-from sitl_plant.metrics import AXES, TORQUES
 from sitl_plant.scenario import Scenario, load_scenario
 from sitl_plant.simulate import SimResult, simulate
 

@@ -1115,6 +1115,10 @@ def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
                     hil.sendto(c, hil_peer)
             except OSError:
                 _counter(vp.counts, "hil_send_errors")
+                if hil_tcp is not None and hil is not None:  # a stalled TCP peer: reconnect
+                    hil.close()
+                    hil = None
+                    return
 
     def flush_links() -> None:
         # Like PX4's mavlink module, messages queued in one iteration share datagrams.
@@ -1134,8 +1138,8 @@ def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
         while not stop.is_set():
             if hil is None and hil_tcp is not None:  # (re)connect as a TCP client
                 try:
+                    # reads only after select() says readable; a send waits at most 1 s
                     hil = socket.create_connection(hil_tcp, timeout=1.0)
-                    hil.setblocking(False)
                     hil.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                     send_hil(vp.hil_greeting())
                 except OSError:
