@@ -57,7 +57,21 @@ class ConfigError(ValueError):
 def _issue(file: str, node: yaml.Node | None, key_path: str, msg: str) -> ConfigIssue:
     if node is None or node.start_mark is None:
         return ConfigIssue(file, 1, 1, key_path, msg)
-    return ConfigIssue(file, node.start_mark.line + 1, node.start_mark.column + 1, key_path, msg)
+    mark = node.start_mark
+    if str(mark.name).startswith(_OVERRIDE_PREFIX):  # a value given on the command line
+        file = str(mark.name)
+    return ConfigIssue(file, mark.line + 1, mark.column + 1, key_path, msg)
+
+
+_OVERRIDE_PREFIX = "--set "
+
+
+class _NamedSafeLoader(yaml.SafeLoader):
+    """SafeLoader whose marks carry a stream name (used for ``--set`` values)."""
+
+    def __init__(self, stream: str, name: str):
+        super().__init__(stream)
+        self.name = name
 
 
 # --------------------------------------------------------------------------- reading
@@ -93,7 +107,16 @@ def compose_yaml(text: str, file: str) -> yaml.Node | None:
                 True,
             )
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                m = event.start_mark
+                msg = f"YAML alias '*{event.anchor}' is not allowed (aliases can blow up size)"
+                raise ConfigError([ConfigIssue(file, m.line + 1, m.column + 1, "", msg)], True)
+        loader = _NamedSafeLoader(text, file)
+        try:
+            node = loader.get_single_node()
+        finally:
+            loader.dispose()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else 1
@@ -103,18 +126,14 @@ def compose_yaml(text: str, file: str) -> yaml.Node | None:
     except yaml.YAMLError as exc:
         raise ConfigError([ConfigIssue(file, 1, 1, "", f"YAML error: {exc}")], True) from exc
     if node is not None:
-        _reject_aliases_and_duplicates(node, file, "")
+        _reject_duplicates(node, file, "")
     return node
 
 
-def _reject_aliases_and_duplicates(node: yaml.Node, file: str, key_path: str) -> None:
-    seen: set[int] = set()
+def _reject_duplicates(node: yaml.Node, file: str, key_path: str) -> None:
     stack: list[tuple[yaml.Node, str]] = [(node, key_path)]
     while stack:
         n, kp = stack.pop()
-        if id(n) in seen:
-            raise ConfigError([_issue(file, n, kp, "YAML aliases/anchors are not allowed")], True)
-        seen.add(id(n))
         if isinstance(n, yaml.MappingNode):
             keys: dict[str, yaml.Node] = {}
             for k, v in n.value:
@@ -360,7 +379,7 @@ def apply_overrides(node: yaml.Node | None, overrides: list[str], file: str) -> 
         if "=" not in ov:
             raise ConfigError([ConfigIssue(file, 1, 1, ov, "override must be key.path=value")])
         path, raw = ov.split("=", 1)
-        value_node = compose_yaml(raw, f"--set {path}")
+        value_node = compose_yaml(raw, f"{_OVERRIDE_PREFIX}{ov}")
         if value_node is None:
             value_node = yaml.ScalarNode("tag:yaml.org,2002:null", "null")
         parts = path.strip().split(".")

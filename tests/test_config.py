@@ -50,8 +50,10 @@ def test_unknown_key_named_with_line_and_suggestion(tmp_path):
     err = _error(tmp_path, text)
     msgs = [str(i) for i in err.issues]
     line = _line_of(text, "mass_kgg")
-    assert any(f"quad.yaml:{line}:3: airframe.mass_kgg: unknown key; did you mean 'mass_kg'?" in m
-               for m in msgs), msgs
+    assert any(
+        f"quad.yaml:{line}:3: airframe.mass_kgg: unknown key; did you mean 'mass_kg'?" in m
+        for m in msgs
+    ), msgs
     # the missing key is reported too
     assert any("airframe.mass_kg: missing required key" in m for m in msgs)
 
@@ -130,6 +132,12 @@ def test_overrides_are_validated(quad_config):
         load_quad_config(CONFIG / "quad_thesis.yaml", ["smc.x.alpah=0.5"])
     with pytest.raises(ConfigError, match="expected a value greater than 0.0"):
         load_quad_config(CONFIG / "quad_thesis.yaml", ["airframe.mass_kg=0"])
+    # a bad value given on the command line is located there, not in the file
+    with pytest.raises(ConfigError) as exc:
+        load_quad_config(CONFIG / "quad_thesis.yaml", ["smc.x.beta=fast"])
+    assert str(exc.value) == (
+        "--set smc.x.beta=fast:1:1: smc.x.beta: expected a number, got str 'fast'"
+    )
 
 
 def test_motor_model_inverse(quad_config):

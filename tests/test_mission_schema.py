@@ -36,10 +36,10 @@ CASES = {
         True,
         [
             (
-                4,
-                4,
-                "i[8][8][8][8][8][8][8][7]",
-                "YAML aliases/anchors are not allowed",
+                5,
+                8,
+                "",
+                "YAML alias '*a' is not allowed (aliases can blow up size)",
             ),
         ],
     ),
