@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from autopilot.link.offboard import ExitCode
+from autopilot.mission.schema import Mission, gain_overrides
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -74,12 +75,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _controller_name(args: argparse.Namespace, mission: object) -> str:
+def _controller_name(args: argparse.Namespace, mission: Mission) -> str:
     if args.controller:
         return args.controller
-    spec = getattr(getattr(mission, "defaults", None), "controller", None)
-    name = getattr(spec, "name", None)
-    return (name or "smc-nn").replace("_", "-")
+    return mission.defaults.controller.name
 
 
 def build(args: argparse.Namespace):
@@ -92,8 +91,8 @@ def build(args: argparse.Namespace):
     from autopilot.link.offboard import HandoverConfig
     from autopilot.mission import load_mission
 
-    quad = load_quad_config(args.config, args.set or None)
     mission = load_mission(args.mission)
+    quad = load_quad_config(args.config, gain_overrides(mission) + list(args.set) or None)
     name = _controller_name(args, mission)
     cascade = make_controller(name, offboard_quad_config(quad, args.attitude_reference))
     cfg = DaemonConfig(

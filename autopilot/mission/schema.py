@@ -686,6 +686,14 @@ class _Loader:
 _EMPTY = "mission has no items; expected at least one (e.g. '- takeoff: {altitude_m: 2}')"
 
 
+def gain_overrides(mission: Mission) -> list[str]:
+    """The mission's ``defaults.controller.gains`` as ``key.path=value`` overrides.
+
+    Apply them to the quad config before any command-line ``--set`` (which wins).
+    """
+    return [f"{k}={v!r}" for k, v in mission.defaults.controller.gains.items()]
+
+
 def gain_override_problem(key: str, value: float) -> tuple[str, str] | None:
     """What is wrong with the gain override ``key: value`` (None if nothing).
 

@@ -35,6 +35,7 @@ from autopilot.config import QuadConfig, load_quad_config
 from autopilot.control.base import Cascade
 from autopilot.control.registry import controller_names, make_controller
 from autopilot.metrics import AXES, TORQUES
+from autopilot.mission.schema import gain_overrides
 from autopilot.yamlio import ConfigError
 from sitl_plant.scenario import Scenario, load_scenario
 from sitl_plant.simulate import SimResult, simulate
@@ -85,8 +86,9 @@ def load_inputs(args: argparse.Namespace) -> tuple[QuadConfig, Scenario]:
     """Quad config and scenario with the ``--set`` overrides split between them."""
     quad_sets = [s for s in args.set if not s.startswith("scenario.")]
     scen_sets = [s[len("scenario.") :] for s in args.set if s.startswith("scenario.")]
-    config = load_quad_config(args.config, quad_sets or None)
     scenario = load_scenario(args.scenario, scen_sets or None)
+    # the mission's own gain overrides first, so that sim and `autopilot fly` agree
+    config = load_quad_config(args.config, gain_overrides(scenario.mission) + quad_sets or None)
     return config, scenario
 
 
