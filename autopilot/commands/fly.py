@@ -78,7 +78,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _controller_name(args: argparse.Namespace, mission: Mission) -> str:
     if args.controller:
         return args.controller
-    return mission.defaults.controller.name
+    spec = mission.defaults.controller
+    return spec.name if spec is not None else "smc-nn"
 
 
 def build(args: argparse.Namespace):

@@ -691,7 +691,8 @@ def gain_overrides(mission: Mission) -> list[str]:
 
     Apply them to the quad config before any command-line ``--set`` (which wins).
     """
-    return [f"{k}={v!r}" for k, v in mission.defaults.controller.gains.items()]
+    spec = mission.defaults.controller
+    return [f"{k}={v!r}" for k, v in spec.gains.items()] if spec is not None else []
 
 
 def gain_override_problem(key: str, value: float) -> tuple[str, str] | None:
