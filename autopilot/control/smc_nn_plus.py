@@ -323,7 +323,26 @@ class _Axis:
         "leak", "kind", "nn_a", "band", "hold", "out_s", "alpha", "beta", "sigma", "sat",
     )  # fmt: skip
 
-    def __init__(self, ref, alpha0, beta0, ki, lim, ga, gb, lo, hi, leak, kind, nn_a, band, hold):
+    def __init__(
+        self,
+        ref: PositionReferenceModel,
+        alpha0: float,
+        beta0: float,
+        ki: float,
+        lim: float,
+        ga: float,
+        gb: float,
+        lo: float,
+        hi: float,
+        leak: float,
+        kind: str,
+        nn_a: float,
+        band: float,
+        hold: float,
+    ):
+        """Nominal gains (alpha_0 [1/s], beta_0 [m/s^2], k_i [1/s^2]), |sigma| limit [m s],
+        learning rates, adaptation bounds (multiples of nominal), leak [1/s], NN shape,
+        integral band [m] (0 = none) and hold [s]; see :class:`SmcNnPlusGains`."""
         self.ref = ref
         self.leak, self.kind, self.nn_a = leak, kind, nn_a
         self.band = band if band > 0.0 else math.inf  # pause sigma while |e| > band ...
@@ -335,6 +354,7 @@ class _Axis:
         self.reset()
 
     def reset(self) -> None:
+        """Nominal alpha, beta; sigma = 0; a fresh reference plan."""
         self.alpha, self.beta, self.sigma, self.sat = self.alpha0, self.beta0, 0.0, 0
         self.out_s = 0.0  # time the error has been beyond the band [s]
         self.ref.reset()

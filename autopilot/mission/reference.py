@@ -287,6 +287,8 @@ class MissionReference:
         s = self._segments[i]
         if t_s >= s.t1_s:
             return Reference(t_s, s.p1_enu_m, ZERO3, ZERO3, s.yaw1_rad)
+        if s.shape == "hold":  # fast path (hot loop): the same as the fallback at the end
+            return Reference(t_s, s.p0_enu_m, ZERO3, ZERO3, s.yaw0_rad)
         dur = s.t1_s - s.t0_s
         tau = (t_s - s.t0_s) / dur
         dp = tuple(b - a for a, b in zip(s.p0_enu_m, s.p1_enu_m, strict=True))
