@@ -31,3 +31,6 @@ def quad_config():
     from autopilot.config import load_quad_config
 
     return load_quad_config(CONFIG / "quad_thesis.yaml")
+
+#: The real PX4 v1.14.3 SITL telemetry log (copied from shared/reference, see its README).
+REFERENCE_TLOG = REPO / "tests" / "data" / "reference" / "px4-v1.14.3-sih-offboard.tlog"

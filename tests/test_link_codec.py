@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
-from conftest import CONFIG
+from conftest import CONFIG, REFERENCE_TLOG
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
@@ -19,7 +18,7 @@ from autopilot.thrust import make_thrust_map
 from autopilot.types import AttitudeCommand
 
 QUAD = load_quad_config(CONFIG / "quad_thesis.yaml")
-REF_TLOG = Path("/work/shared/reference/px4-v1.14.3-sih-offboard.tlog")
+REF_TLOG = REFERENCE_TLOG
 TILT = math.radians(12.0)
 LIMITS = C.SetpointLimits(tilt_max_rad=TILT, thrust_min_n=0.0, thrust_max_n=48.5)
 
@@ -229,7 +228,6 @@ def test_non_finite_telemetry_is_rejected_at_the_decoder():
     assert C.decode(lpn) is None and C.decode(att) is None and C.decode(zero) is None
 
 
-@pytest.mark.skipif(not REF_TLOG.exists(), reason="reference PX4 log not available")
 def test_real_px4_log_decodes_consistently():
     """The real PX4 v1.14.3 log: modes, params, telemetry and the client's setpoints decode."""
     from pymavlink import mavutil
