@@ -336,9 +336,9 @@ class Daemon:
                 return False
             if rec.compid == 1 or rec.autopilot != C.MAV_AUTOPILOT_INVALID:
                 prev_mode = self.sm.mode
-                self._do(self.sm.handle(O.HeartbeatSeen(now, rec)))
                 if src == self.cfg.sysid and prev_mode and rec.mode != prev_mode:
                     self._event(f"vehicle mode {prev_mode} -> {rec.mode}")
+                self._do(self.sm.handle(O.HeartbeatSeen(now, rec)))
             return False
         if src != self.cfg.sysid:
             return False

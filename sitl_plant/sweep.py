@@ -402,7 +402,7 @@ def ablation_variants() -> list[tuple[str, dict[str, float]]]:
         ("full, tilt 12 deg", {"tilt_max_deg": 12.0}),
         ("full - antiwindup, tilt 12 deg", {"tilt_max_deg": 12.0, "use_antiwindup": 0.0}),
     ]
-    # the later additions (docs/beyond-thesis.md, "Round 2"), each undone / varied alone
+    # the round-2 additions (docs/beyond-thesis.md), each undone / varied alone
     out += [
         ("full - integral band", {"int_band_m": 0.0}),
         ("full, yaw gains 4/20/0.5", {"att_alpha_yaw": 4.0, "att_beta_yaw": 20.0,

@@ -60,6 +60,36 @@ def test_hil_sensor_round_trip_exact_units():
     assert back.accel_frd_m_s2 == pytest.approx(s.accel_frd_m_s2, rel=1e-7)
 
 
+finite32 = st.floats(allow_nan=False, allow_infinity=False, width=32)
+
+
+@given(
+    st.integers(0, 2**64 - 1),
+    st.lists(finite32, min_size=12, max_size=12),
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 255),
+)
+def test_hil_sensor_bytes_equal_pymavlinks_pack(t_us, v, fields, sensor_id):
+    # The fast HIL_SENSOR encoder is byte-identical to pymavlink's own packing
+    # (payload, trailing-zero trimming, header, sequence number, CRC with CRC_EXTRA).
+    s = SensorSample(0.0, tuple(v[0:3]), tuple(v[3:6]), tuple(v[6:9]), v[9], v[10], v[11], fields)
+    enc = codec.HilEncoder(system_id=3, component_id=200)
+    ref = mavlink2.MAVLink(None, srcSystem=3, srcComponent=200)
+    for seq in range(2):
+        ref.seq = seq
+        want = ref.hil_sensor_encode(
+            t_us, *v[0:9], v[9], 0.0, v[10], v[11], fields, sensor_id
+        ).pack(ref)
+        assert enc.hil_sensor(t_us, s, sensor_id) == want
+
+
+def test_sequence_number_advances_per_message():
+    enc = codec.HilEncoder()
+    seqs = [parse_one(enc.hil_sensor(4000 * k, sample())).get_seq() for k in range(3)]
+    seqs.append(parse_one(enc.heartbeat()).get_seq())
+    assert seqs == [0, 1, 2, 3]
+
+
 def test_hil_gps_units_degE7_mm_cm_cdeg():
     fix = GpsSample(
         t_s=1.0,
@@ -121,9 +151,16 @@ def test_state_quaternion_identity_when_body_x_points_north():
 
 def test_heartbeat_and_ack():
     hb = parse_one(codec.HilEncoder().heartbeat())
-    assert hb.get_msgId() == 0 and hb.type == mavlink2.MAV_TYPE_GENERIC
-    ack = parse_one(codec.HilEncoder().command_ack(511, 0, 1, 1))
-    assert (ack.command, ack.result, ack.target_system) == (511, 0, 1)
+    assert hb.get_msgId() == 0 and (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 200)
+    assert (hb.type, hb.autopilot) == (mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID)
+    assert (hb.base_mode, hb.custom_mode) == (0, 0)
+    assert hb.system_status == mavlink2.MAV_STATE_ACTIVE and hb.mavlink_version == 3
+    ack = parse_one(codec.HilEncoder().command_ack(511, 4, 1, 190))
+    assert ack.get_msgId() == 77
+    assert (ack.command, ack.result, ack.target_system, ack.target_component) == (511, 4, 1, 190)
+    assert (ack.progress, ack.result_param2) == (0, 0)
+    px4 = parse_one(codec.HilEncoder(1, 1).autopilot_heartbeat())
+    assert (px4.type, px4.autopilot, px4.system_status) == (0, 12, mavlink2.MAV_STATE_STANDBY)
 
 
 # ----------------------------------------------------------------------------- actuators in
@@ -156,8 +193,13 @@ def test_actuator_controls_nonfinite_and_out_of_range():
 
 def test_encoder_round_trip_of_the_autopilot_side():
     enc = codec.HilEncoder(1, 1)
-    d = codec.decode_actuator_controls(parse_one(enc.hil_actuator_controls(44, [0.5] * 4, True)))
+    raw = parse_one(enc.hil_actuator_controls(44, [0.5, 0.25, 0.125, 1.0, -0.75], True))
+    assert raw.get_msgId() == 93 and (raw.mode, raw.flags) == (129, 1)
+    assert list(raw.controls) == [0.5, 0.25, 0.125, 1.0, -0.75] + [0.0] * 11  # exact in f32
+    d = codec.decode_actuator_controls(raw)
     assert d.time_usec == 44 and d.controls.armed and d.controls.lockstep
+    off = parse_one(enc.hil_actuator_controls(48, [0.3] * 4, False, lockstep=False))
+    assert (off.mode, off.flags) == (1, 0)  # disarmed, not lockstep
     msg = parse_one(enc.set_message_interval(115, 5000))
     assert codec.decode_message_interval(msg) == codec.MessageIntervalRequest(115, 5000)
     other = parse_one(

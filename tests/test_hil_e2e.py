@@ -184,10 +184,14 @@ def test_tcp_autopilot_reconnect_reboots_the_link(quad_config):
             t.join(2.0)
             c.close()
             assert ap.answered >= 50 and ap.non_increasing_time == 0
+            # each client's clock starts afresh at one period, as a booting PX4 expects
+            assert ap.first_sensor_usec == 4000
         deadline = time.monotonic() + 5.0
         while link.plant.stats.disconnects < 2 and time.monotonic() < deadline:
             time.sleep(0.01)
         assert link.plant.stats.disconnects == 2
+        # the plant's own clock ran on through both sessions
+        assert link.plant.time_usec >= 2 * 50 * 4000
     finally:
         stop.set()
         th.join(5.0)

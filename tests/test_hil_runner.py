@@ -104,7 +104,8 @@ def run_in_thread(plant):
     return stop, th
 
 
-def test_silent_autopilot_freezes_sim_time_and_frame_is_resent(quad_config):
+def test_silent_autopilot_freezes_sim_time_and_frame_is_resent(quad_config, caplog):
+    caplog.set_level(logging.WARNING, "sitl_plant.hil")
     ap = codec.ScriptedAutopilot([0.3] * 4, armed=True, boot_us=0)
 
     def go_silent(t_us, s, c):
@@ -124,6 +125,8 @@ def test_silent_autopilot_freezes_sim_time_and_frame_is_resent(quad_config):
         assert plant.time_usec == frozen == 200_000
         assert plant.stats.physics_periods == periods
         assert plant.stats.resent_frames >= 3
+        silent_lines = [r for r in caplog.records if "silent autopilot (x" in r.getMessage()]
+        assert 1 <= len(silent_lines) < plant.stats.lockstep_timeouts  # logged <= 1/s
         assert ap.last_sensor_usec == frozen  # the same frame, re-sent
         # WHEN it answers again, lockstep resumes
         ap.silent = False
@@ -274,3 +277,132 @@ def test_one_datagram_per_frame_with_hil_sensor_last(quad_config):
     assert all(ids[-1] == 107 and ids.count(107) == 1 for ids in frames)
     assert any(113 in ids for ids in frames) and any(115 in ids for ids in frames)
     assert frames[0][:3] == [113, 115, 0]  # GPS, ground truth, heartbeat, then HIL_SENSOR
+
+
+# ----------------------------------------------------------------------------- CLI options
+def cli_plant(argv, ap):
+    """``sitl-plant run --autopilot external ARGV`` built in process on a CallbackTransport."""
+    from autopilot.cli_dispatch import build_parser
+    from sitl_plant.cli import SUBCOMMANDS
+    from sitl_plant.commands.run import build_plant
+
+    args = build_parser("sitl-plant", "t", SUBCOMMANDS).parse_args(
+        ["run", "--autopilot", "external", *argv]
+    )
+    return args, build_plant(args, CallbackTransport(ap.feed))
+
+
+def test_cli_link_defaults():
+    ap = codec.ScriptedAutopilot()
+    args, _ = cli_plant(["--speed", "0"], ap)
+    assert (args.hil_udp, args.hil_tcp) == ("127.0.0.1:14560", None)
+    args, _ = cli_plant(["--hil-tcp"], ap)
+    assert args.hil_tcp == "4560"  # --hil-tcp alone: PX4's stock port
+    args, _ = cli_plant(["--hil-tcp", "4561"], ap)
+    assert args.hil_tcp == "4561"
+
+
+def test_cli_options_reach_the_plant():
+    # GIVEN an X airframe with PX4's quad-X order, a home, an initial position, a seed
+    argv = ["--set", "airframe.geometry=x", "--motor-order", "px4_quad_x", "--sensors", "ideal",
+            "--initial-pos", "1,2,3", "--home-lat", "10", "--home-lon", "20", "--home-alt", "100",
+            "--speed", "0", "--duration", "0.2", "--seed", "5"]  # fmt: skip
+    ap = codec.ScriptedAutopilot([0.1, 0.2, 0.3, 0.4], armed=True, boot_us=0)
+    _, plant = cli_plant(argv, ap)
+    plant.run()
+    assert plant.cfg.motor_order == (0, 2, 1, 3) and plant.cfg.speed == 0.0
+    motor = plant.motor
+    # output 0 FR -> rotor 1, 1 RL -> rotor 3, 2 FL -> rotor 2, 3 RR -> rotor 4
+    want = [motor.omega_from_throttle(float(np.float32(u))) for u in (0.1, 0.3, 0.2, 0.4)]
+    assert plant.rotor_cmd.omega_rpm == pytest.approx(want)
+    # the fix and the ground truth are at home + initial position (ENU 1 E, 2 N, 3 U);
+    # an autopilot that is still booting keeps the vehicle there
+    ap = codec.ScriptedAutopilot(boot_us=10**9)
+    _, plant = cli_plant(argv, ap)
+    plant.run()
+    assert ap.last_gps.alt_msl_m == pytest.approx(103.0, abs=1e-3)
+    assert ap.last_gps.lat_deg == pytest.approx(10.0 + math.degrees(2.0 / 6378137.0), abs=1e-6)
+    assert ap.last_gps.lon_deg > 20.0
+    assert ap.last_state.lat == round(ap.last_gps.lat_deg * 1e7)
+    # a "+" preset on an X airframe is refused with a message naming both
+    with pytest.raises(ValueError, match="thesis_plus.*'x'"):
+        cli_plant(["--set", "airframe.geometry=x", "--motor-order", "thesis_plus"], ap)
+
+
+def test_cli_seed_and_profile_set_the_noise():
+    def first_accel(*argv):
+        ap = codec.ScriptedAutopilot(boot_us=10**9)
+        _, plant = cli_plant(["--speed", "0", "--duration", "0.02", *argv], ap)
+        plant.run()
+        return ap.last_sensor.accel_frd_m_s2
+
+    assert first_accel("--seed", "1") == first_accel("--seed", "1")  # reproducible
+    assert first_accel("--seed", "1") != first_accel("--seed", "2")
+    assert first_accel("--sensors", "ideal", "--seed", "1") == pytest.approx((0.0, 0.0, -9.81))
+
+
+def test_each_kind_of_bad_input_is_counted_and_logged_at_most_once_per_second(quad_config, caplog):
+    ap = codec.ScriptedAutopilot([float("nan"), 3.0, 0.2, 0.2], armed=True, boot_us=0)
+    intruder = codec.HilEncoder(9, 1)  # wrong system id
+    transport_box = []
+
+    def feed(data):
+        out = ap.feed(data)
+        if ap.last_sensor is None:
+            return out
+        transport_box[0].counters.foreign_datagrams += 1  # a second peer's datagram
+        return out + [
+            b"\xfd\x09garbage",
+            codec.HilEncoder(1, 1).hil_sensor(1, ap.last_sensor),  # wrong message type
+            intruder.hil_actuator_controls(1, [1.0] * 4, True),
+        ]
+
+    plant, transport = make_plant(quad_config, ap, duration_s=0.4)
+    transport_box.append(transport)
+    transport._peer = feed
+    with caplog.at_level(logging.INFO, "sitl_plant.hil"):
+        t0 = time.monotonic()
+        plant.run()
+        wall_s = time.monotonic() - t0
+    st = plant.stats
+    kinds = {
+        "undecodable input": st.bad_frames,
+        "unexpected message": st.unexpected_messages,
+        "wrong system id": st.wrong_system,
+        "non-finite controls": st.nonfinite_controls,
+        "controls out of range": st.out_of_range_controls,
+        "foreign datagrams": st.foreign_datagrams,
+    }
+    msgs = [r.getMessage() for r in caplog.records]
+    for kind, count in kinds.items():
+        assert count >= 50, kind  # every one counted ...
+        lines = [m for m in msgs if m.startswith(kind + " (x")]
+        assert 1 <= len(lines) <= math.floor(wall_s) + 1, (kind, lines)  # ... logged <= 1/s
+    # and none of it moved the vehicle off its lockstep schedule or out of limits
+    assert st.lockstep_answers == st.physics_periods == 99
+    assert max(plant.rotor_cmd.omega_rpm) <= quad_config.airframe.motor.omega_max_rpm
+
+
+def test_lockstep_is_paced_by_speed(quad_config):
+    ap = codec.ScriptedAutopilot([0.0] * 4, armed=False, boot_us=0)
+    plant, _ = make_plant(quad_config, ap, duration_s=0.5, speed=5.0)
+    t0 = time.monotonic()
+    plant.run()
+    wall_s = time.monotonic() - t0
+    assert plant.phase == "lockstep" and plant.stats.physics_periods > 100
+    # never faster than 5 x real time (0.5 sim-s >= 0.1 wall-s); unpaced it takes ~0.02 s
+    assert wall_s >= 0.5 / 5.0 * 0.95
+
+
+@pytest.mark.parametrize(("interval_us", "lo", "hi"), [(-1, 0, 0), (0, 49, 51), (100_000, 10, 11)])
+def test_set_message_interval_off_default_and_slow(quad_config, interval_us, lo, hi):
+    ap = codec.ScriptedAutopilot([0.0] * 4, armed=False, boot_us=0)
+    ap._greeted = True  # instead of PX4's 5000 us, it asks for interval_us
+    request = codec.HilEncoder(1, 1).set_message_interval(115, interval_us)
+    plant, transport = make_plant(quad_config, ap, duration_s=1.0)
+    transport.inject(request)
+    plant.run()
+    assert (511, 0) in ap.command_acks
+    # (+ the one frame sent before the request arrived)
+    assert lo <= ap.state_count - 1 <= hi
+    assert ap.state_count == plant.stats.state_frames

@@ -359,6 +359,8 @@ def test_bad_input_is_counted_and_never_reaches_the_motors():
     gcs.setpoint(1.5)
     gcs.setpoint(-0.2)
     gcs.setpoint(0.5, type_mask=0x80, rates=(math.nan, 0.0, 0.0))
+    gcs.setpoint(0.9, target=(2, 1))  # wrong target system
+    gcs.setpoint(0.9, target=(1, 5))  # wrong target component
     for _ in range(300):
         gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148)  # command flood
     assert vp.offboard.last is good  # nothing bad was taken as a setpoint
@@ -372,6 +374,8 @@ def test_bad_input_is_counted_and_never_reaches_the_motors():
     assert c["setpoint_bad_quaternion"] == 2
     assert c["setpoint_thrust_range"] == 2
     assert c["command_flood_dropped"] >= 100
+    assert c["unknown_messages"] == 1
+    assert c["setpoint_wrong_target"] == 2
 
 
 # ------------------------------------------------------------------ signing

@@ -51,7 +51,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _free_udp_ports(n: int) -> list[int]:
+def free_udp_ports(n: int) -> list[int]:
+    """``n`` distinct loopback UDP ports that were free a moment ago."""
     socks, ports = [], []
     for _ in range(n):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -63,8 +64,13 @@ def _free_udp_ports(n: int) -> list[int]:
     return ports
 
 
-def sitl_command(daemon_port: int, hil_port: int, offboard_port: int, realistic: bool) -> list[str]:
-    """The ``sitl-plant run`` command line the demo starts."""
+def sitl_command(
+    daemon_port: int, hil_port: int, offboard_port: int, realistic: bool, speed: float = 0.0
+) -> list[str]:
+    """The ``sitl-plant run --lockstep-offboard`` command line the demo starts.
+
+    ``speed`` 0 runs as fast as both sides compute; 1 is real time.
+    """
     cmd = [
         sys.executable,
         "-m",
@@ -72,7 +78,7 @@ def sitl_command(daemon_port: int, hil_port: int, offboard_port: int, realistic:
         "run",
         "--lockstep-offboard",
         "--speed",
-        "0",
+        f"{speed:g}",
         "--no-gcs",
         "--hil-udp",
         f"127.0.0.1:{hil_port}",
@@ -149,6 +155,14 @@ def comparison_table(flight: dict | None, sim: dict | None, controller: str) -> 
     return "\n".join(rows)
 
 
+def _sitl_log_tail(path: Path, n: int = 12) -> str:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return ""
+    return "\n".join("    " + ln for ln in lines[-n:])
+
+
 def main(args: argparse.Namespace) -> int:
     """Run the demo; returns the flight's exit status (2 if the SITL cannot start)."""
     from autopilot.commands.plot import make_plots
@@ -162,32 +176,76 @@ def main(args: argparse.Namespace) -> int:
     err = sys.stderr
     out_dir = Path(args.log)
     out_dir.mkdir(parents=True, exist_ok=True)
-    daemon_port, hil_port, offboard_port = _free_udp_ports(3)
+    sensors = (
+        "default sensor noise + the vehicle's estimator"
+        if args.realistic
+        else "ideal sensors, ground truth"
+    )
+    mission_path = repo_config_dir() / "missions" / "step.yaml"
+    daemon_port, hil_port, offboard_port = free_udp_ports(3)
     cmd = sitl_command(daemon_port, hil_port, offboard_port, args.realistic)
-    print(f"[demo] starting the SITL: {' '.join(cmd[2:])}", file=err)
-    sitl_log = open(out_dir / "sitl.log", "w")  # noqa: SIM115
-    env = dict(os.environ)
+    print(
+        f"[demo] 1/3 starting the bundled SITL (6-DOF plant + virtual Pixhawk, {sensors}):\n"
+        f"[demo]     sitl-plant {' '.join(cmd[3:])}",
+        file=err,
+    )
+    sitl_log_path = out_dir / "sitl.log"
+    sitl_log = open(sitl_log_path, "w")  # noqa: SIM115
     try:
-        proc = subprocess.Popen(cmd, stdout=sitl_log, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen(
+            cmd, stdout=sitl_log, stderr=subprocess.STDOUT, env=dict(os.environ)
+        )
     except OSError as exc:
+        sitl_log.close()
         print(f"[demo] cannot start the SITL: {exc}", file=err)
         return int(ExitCode.USAGE)
     # the in-process simulation runs meanwhile (another core), as a subprocess
+    print(
+        f"[demo] 2/3 in-process simulation of the same scenario (sitl-plant sim step "
+        f"--controller {args.controller}), in the background",
+        file=err,
+    )
     sim_result: dict = {}
     sim_thread = threading.Thread(
         target=lambda: sim_result.update(sim=in_process_metrics(args.controller, args.timeout)),
         daemon=True,
     )
     sim_thread.start()
+    print(
+        f"[demo] 3/3 autopilot fly {mission_path.relative_to(mission_path.parents[2])} "
+        f"--controller {args.controller} --connect udpin:127.0.0.1:{daemon_port}",
+        file=err,
+    )
     t0 = time.monotonic()
+    flying = threading.Event()
+    flying.set()
+
+    def watch_sitl() -> None:  # say at once if the SITL dies under the flight
+        while flying.is_set():
+            if proc.poll() is not None:
+                print(
+                    f"\n[demo] the SITL exited early (status {proc.returncode}); "
+                    f"its log {sitl_log_path}:\n{_sitl_log_tail(sitl_log_path)}",
+                    file=err,
+                    flush=True,
+                )
+                return
+            time.sleep(0.2)
+
+    def out_of_time() -> None:
+        print(f"\n[demo] wall-clock limit ({args.timeout:g} s) reached: stopping", file=err)
+        daemon.request_stop()
+
+    watcher = threading.Thread(target=watch_sitl, daemon=True)
+    watcher.start()
     try:
         quad = load_quad_config()
-        mission = load_mission(repo_config_dir() / "missions" / "step.yaml")
+        mission = load_mission(mission_path)
         cascade = make_controller(args.controller, offboard_quad_config(quad))
         cfg = DaemonConfig(url=f"udpin:127.0.0.1:{daemon_port}", status_interval_s=1.0)
         link = Transport(cfg.url, cfg.own_sysid, 191, tlog_path=out_dir / "flight.tlog")
         daemon = Daemon(cfg, quad, mission, cascade.position, link, args.controller, out_dir, err)
-        watchdog = threading.Timer(args.timeout, daemon.request_stop)
+        watchdog = threading.Timer(args.timeout, out_of_time)
         watchdog.daemon = True
         watchdog.start()
         try:
@@ -196,13 +254,10 @@ def main(args: argparse.Namespace) -> int:
             watchdog.cancel()
             link.close()
     finally:
+        flying.clear()
         _stop(proc)
         sitl_log.close()
     wall = time.monotonic() - t0
-    if proc.returncode not in (0, None, -15, 143) and result.code != ExitCode.OK:
-        print(
-            f"[demo] the SITL exited with {proc.returncode}; see {out_dir / 'sitl.log'}", file=err
-        )
     sim_thread.join(max(1.0, args.timeout - wall))
     sim = sim_result.get("sim")
     flight_m = result.summary.get("metrics")
@@ -215,6 +270,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"[demo] plots failed: {exc}", file=err)
     comparison = {
         "controller": args.controller,
+        "sensors": "realistic" if args.realistic else "ideal",
         "flight_exit_code": int(result.code),
         "flight_message": result.message,
         "wall_time_s": wall,
@@ -227,14 +283,33 @@ def main(args: argparse.Namespace) -> int:
     (out_dir / "comparison.json").write_text(json.dumps(comparison, indent=2) + "\n")
     if args.json:
         print(json.dumps(comparison))
-    else:
-        print(f"\nThesis step (1, 1, 3) m, {args.controller}, tolerance 0.02 m", file=sys.stdout)
-        print(table, file=sys.stdout)
-        if flight_m is None:
-            print(f"(MAVLink-loop metrics: {result.summary.get('metrics_note')})", file=sys.stdout)
-        print(
-            f"\nflight: exit {int(result.code)} ({result.code.name}) {result.message}; "
-            f"{wall:.1f} s wall"
-        )
-        print(f"logs and plots in {out_dir}/")
+        return int(result.code)
+    out = sys.stdout
+    print(
+        f"\nThesis step: hover, then a (+1, +1, +3) m step; {args.controller}; "
+        "reach = time after the step to stay within 0.02 m",
+        file=out,
+    )
+    print(
+        f"  MAVLink loop = this flight: SITL + `autopilot fly` over UDP ({sensors})\n"
+        "  in-process   = `sitl-plant sim step`: the same controller and gains, no MAVLink\n"
+        "  Table 4.3    = the thesis's figures\n",
+        file=out,
+    )
+    print(table, file=out)
+    if flight_m is None:
+        print(f"(MAVLink loop: no metrics: {result.summary.get('metrics_note')})", file=out)
+    if sim_m is None:
+        print("(in-process: `sitl-plant sim step --json` failed or timed out)", file=out)
+    ok = result.code == ExitCode.OK
+    print(
+        f"\nflight {'OK' if ok else 'FAILED'}: exit {int(result.code)} ({result.code.name}), "
+        f"{result.message}; {wall:.1f} s wall",
+        file=out,
+    )
+    if not ok:
+        print(f"  see {out_dir / 'events.txt'} and {sitl_log_path}", file=out)
+    print(f"logs in {out_dir}/: flight.tlog, flight.npz/.csv, summary.json, events.txt", file=out)
+    if plots:
+        print(f"plots in {plots[0].parent}/: {', '.join(p.name for p in plots)}", file=out)
     return int(result.code)

@@ -19,6 +19,7 @@ NED, accelerations mG (body FRD specific force, as Gazebo sends them).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -43,6 +44,14 @@ FLAG_LOCKSTEP = 1
 #: number of motor outputs the plant reads from controls[]
 N_MOTORS = 4
 G0_M_S2 = 9.80665  # standard gravity, for mG
+
+# HIL_SENSOR packed directly (it goes out 250 times a second): the payload layout and
+# CRC_EXTRA of pymavlink's dialect, framed as MAVLink 2 (byte-identical to pymavlink's
+# ``pack``, which tests/test_hil_codec.py checks).
+_HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
+_HIL_SENSOR_PAYLOAD = _HIL_SENSOR.unpacker  # struct "<QfffffffffffffIB"
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_CRC = struct.Struct("<H")
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,15 +146,30 @@ class HilEncoder:
     def __init__(self, system_id: int = 1, component_id: int = 200) -> None:
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
 
+    def _pack(self, msg: mavlink2.MAVLink_message) -> bytes:
+        """MAVLink 2 bytes of ``msg``; the sequence number advances per message."""
+        data = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return data
+
     def hil_sensor(self, time_usec: int, s: SensorSample, sensor_id: int = 0) -> bytes:
         """HIL_SENSOR: body FRD, m/s^2, rad/s, gauss, hPa, m, degC (id 0 = primary)."""
         a, g, m = s.accel_frd_m_s2, s.gyro_frd_rad_s, s.mag_frd_gauss
-        msg = self._mav.hil_sensor_encode(
+        payload = _HIL_SENSOR_PAYLOAD.pack(
             time_usec, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
             s.abs_pressure_hpa, 0.0, s.pressure_alt_m, s.temperature_c,
             s.fields_updated, sensor_id,
         )  # fmt: skip
-        return msg.pack(self._mav)
+        payload = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 trims trailing zeros
+        mav = self._mav
+        frame = _V2_HEADER.pack(
+            mavlink2.PROTOCOL_MARKER_V2, len(payload), 0, 0, mav.seq,
+            mav.srcSystem, mav.srcComponent, _HIL_SENSOR.id & 0xFFFF, _HIL_SENSOR.id >> 16,
+        ) + payload  # fmt: skip
+        mav.seq = (mav.seq + 1) % 256
+        crc = mavlink2.x25crc(frame[1:])
+        crc.accumulate(bytes((_HIL_SENSOR.crc_extra,)))
+        return frame + _CRC.pack(crc.crc)
 
     def hil_gps(self, time_usec: int, fix: GpsSample) -> bytes:
         """HIL_GPS: degE7, mm AMSL, cm/s NED, cdeg, eph/epv in cm."""
@@ -170,7 +194,7 @@ class HilEncoder:
             cog_cdeg,
             fix.satellites,
         )
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
     def hil_state_quaternion(
         self,
@@ -196,7 +220,7 @@ class HilEncoder:
             airspeed, airspeed,
             _i16(ax / G0_M_S2 * 1000.0), _i16(ay / G0_M_S2 * 1000.0), _i16(az / G0_M_S2 * 1000.0),
         )  # fmt: skip
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
     def heartbeat(self) -> bytes:
         """HEARTBEAT of a simulator: MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, active."""
@@ -207,14 +231,14 @@ class HilEncoder:
             0,
             mavlink2.MAV_STATE_ACTIVE,
         )
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
     def command_ack(
         self, command: int, result: int, target_system: int, target_component: int
     ) -> bytes:
         """COMMAND_ACK for ``command`` with MAV_RESULT ``result``."""
         msg = self._mav.command_ack_encode(command, result, 0, 0, target_system, target_component)
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
     # Encoders the autopilot side uses: the stand-in autopilots of the tests and
     # benchmark, and anything else that wants to speak the same contract.
@@ -228,7 +252,7 @@ class HilEncoder:
         msg = self._mav.hil_actuator_controls_encode(
             time_usec, c, mode, FLAG_LOCKSTEP if lockstep else 0
         )
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
     def set_message_interval(
         self, message_id: int, interval_us: int, target_system: int = 1, target_component: int = 0
@@ -238,14 +262,14 @@ class HilEncoder:
             target_system, target_component, MAV_CMD_SET_MESSAGE_INTERVAL, 0,
             float(message_id), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0,
         )  # fmt: skip
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
     def autopilot_heartbeat(self) -> bytes:
         """The HEARTBEAT PX4 sends on its simulator link (type 0, autopilot 12 = PX4)."""
         msg = self._mav.heartbeat_encode(
             mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, mavlink2.MAV_STATE_STANDBY
         )
-        return msg.pack(self._mav)
+        return self._pack(msg)
 
 
 def _i16(v: float) -> int:

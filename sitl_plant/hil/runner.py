@@ -33,6 +33,7 @@ from dataclasses import dataclass, fields, replace
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.config import MotorModel
+from autopilot.frames import quat_rotate_inverse
 from autopilot.types import RotorCommand
 from sitl_plant.dynamics import PlantParams, PlantState, specific_force_flu, step
 from sitl_plant.hil import codec
@@ -213,6 +214,10 @@ class HilPlant:
         self.stats = HilStats()
         # sim clock: integer microseconds; the first HIL_SENSOR carries one period
         self.time_usec = config.sensor_period_us
+        # wire time = time_usec - this: each new TCP client sees time_usec start at one
+        # period, as a freshly booted PX4 expects (the plant's own clock runs on)
+        self.wire_offset_usec = 0
+        self._clients = 0
         self.state = replace(state, t_s=self.time_usec * 1e-6)
         self.phase = "boot"  # boot -> lockstep | realtime
         self.rotor_cmd = STOPPED
@@ -265,9 +270,16 @@ class HilPlant:
             self._pace_wall0 = None
             if not t.ready:
                 return False
-        # a new TCP client: it boots afresh (its clock starts at our next frame)
+        # a new TCP client: it boots afresh, its clock starting at one sensor period
         self._peer_generation = getattr(t, "generation", 0)
-        self._log.info("autopilot connected from %s", getattr(t, "peer", "?"))
+        self._clients += 1
+        if self._clients > 1:
+            self.wire_offset_usec = self.time_usec - self.cfg.sensor_period_us
+        self._log.info(
+            "autopilot connected from %s (its time_usec starts at %d us)",
+            getattr(t, "peer", "?"),
+            self.time_usec - self.wire_offset_usec,
+        )
         self._enter_boot()
         return not stop.is_set()
 
@@ -293,14 +305,14 @@ class HilPlant:
         to HIL_SENSOR the GPS fix and ground truth of the same instant are already in.
         Returns the HIL_SENSOR bytes (re-sent alone if its answer does not come).
         """
-        t_us = self.time_usec
+        t_us = self.time_usec - self.wire_offset_usec  # on the wire
         truth = self._truth()
         parts: list[bytes] = []
         fix = self.sensors.gps(truth)
         if fix is not None:
             parts.append(self._enc.hil_gps(t_us, fix))
             self.stats.gps_frames += 1
-        if self._state_interval_us > 0 and t_us >= self._next_state_usec:
+        if self._state_interval_us > 0 and self.time_usec >= self._next_state_usec:
             gt = codec.GroundTruth(
                 truth.pos_enu_m,
                 truth.vel_enu_m_s,
@@ -310,10 +322,12 @@ class HilPlant:
             )
             parts.append(self._enc.hil_state_quaternion(t_us, gt, *self.cfg.home))
             self.stats.state_frames += 1
-            self._next_state_usec = max(self._next_state_usec + self._state_interval_us, t_us + 1)
-        if t_us >= self._next_heartbeat_usec:
+            self._next_state_usec = max(
+                self._next_state_usec + self._state_interval_us, self.time_usec + 1
+            )
+        if self.time_usec >= self._next_heartbeat_usec:
             parts.append(self._enc.heartbeat())
-            self._next_heartbeat_usec = t_us + self._usec(self.cfg.heartbeat_period_s)
+            self._next_heartbeat_usec = self.time_usec + self._usec(self.cfg.heartbeat_period_s)
         frame = self._enc.hil_sensor(t_us, self.sensors.sample(truth))
         parts.append(frame)
         self._send(b"".join(parts))
@@ -322,14 +336,9 @@ class HilPlant:
 
     def _truth(self) -> Truth:
         s = self.state
-        if self.phase == "boot":  # held at rest: the "hand" carries the weight
-            g = self.params.airframe.gravity_m_s2
-            w, x, y, z = s.q_flu_to_enu
-            f = (
-                2.0 * (x * z - w * y) * g,
-                2.0 * (y * z + w * x) * g,
-                (1 - 2 * (x * x + y * y)) * g,
-            )
+        if self.phase == "boot":  # held at rest: the "hand" carries the weight, so the
+            # specific force is gravity's reaction (0, 0, +g) ENU, seen in the body
+            f = quat_rotate_inverse(s.q_flu_to_enu, (0.0, 0.0, self.params.airframe.gravity_m_s2))
             return Truth(self.time_usec * 1e-6, s.pos_enu_m, (0.0, 0.0, 0.0), s.q_flu_to_enu,
                          (0.0, 0.0, 0.0), f)  # fmt: skip
         return Truth(
@@ -486,6 +495,8 @@ class HilPlant:
 
     def _on_actuators(self, a: codec.DecodedActuators) -> None:
         self.stats.actuator_messages += 1
+        if self.wire_offset_usec:  # compare on the plant's clock from here on
+            a = replace(a, time_usec=a.time_usec + self.wire_offset_usec)
         if a.n_nonfinite:
             self.stats.nonfinite_controls += a.n_nonfinite
             self._warn(

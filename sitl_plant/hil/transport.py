@@ -71,22 +71,17 @@ def parse_host_port(text: str, default_host: str = "127.0.0.1") -> tuple[str, in
     return (host or default_host), port
 
 
-class UdpClient:
-    """Send to a fixed UDP address; take answers on the socket we send from.
+class _UdpEnd:
+    """A non-blocking UDP socket that talks to one peer at a time (shared by both ends).
 
-    Parameters
-    ----------
-    target : (host, port)
-        Where the autopilot listens (PX4: ``simulator_mavlink start -u 14560``).
-    bind : (host, port)
-        Our local address; port 0 picks a free one.
+    Subclasses say who the peer is: :meth:`_dest` (where to send) and :meth:`_accept`
+    (whether a datagram from ``src`` is the peer's; others are counted and dropped).
     """
 
     stream = False
 
-    def __init__(self, target: tuple[str, int], bind: tuple[str, int] = ("127.0.0.1", 0)) -> None:
+    def __init__(self, bind: tuple[str, int]) -> None:
         self.counters = LinkCounters()
-        self.target = _resolve(target)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self._sock.bind(bind)
@@ -94,17 +89,21 @@ class UdpClient:
 
     @property
     def local_address(self) -> tuple[str, int]:
-        """The (host, port) we send from."""
+        """The (host, port) we send from and receive on."""
         return self._sock.getsockname()
 
-    @property
-    def ready(self) -> bool:
-        """UDP needs no connection: always ready to send."""
-        return True
+    def _dest(self) -> tuple[str, int] | None:
+        raise NotImplementedError
+
+    def _accept(self, src: tuple[str, int]) -> bool:
+        raise NotImplementedError
 
     def send(self, data: bytes) -> bool:
+        dest = self._dest()
+        if dest is None:
+            return False
         try:
-            self._sock.sendto(data, self.target)
+            self._sock.sendto(data, dest)
             return True
         except OSError:  # ICMP port unreachable reported late, buffer full, ...
             self.counters.send_errors += 1
@@ -126,7 +125,7 @@ class UdpClient:
             except OSError:  # e.g. ConnectionRefused from an earlier send
                 self.counters.send_errors += 1
                 break
-            if src[:2] != self.target:
+            if not self._accept(src[:2]):
                 self.counters.foreign_datagrams += 1
                 continue
             out.append(data)
@@ -134,6 +133,33 @@ class UdpClient:
 
     def close(self) -> None:
         self._sock.close()
+
+
+class UdpClient(_UdpEnd):
+    """Send to a fixed UDP address; take answers on the socket we send from.
+
+    Parameters
+    ----------
+    target : (host, port)
+        Where the autopilot listens (PX4: ``simulator_mavlink start -u 14560``).
+    bind : (host, port)
+        Our local address; port 0 picks a free one.
+    """
+
+    def __init__(self, target: tuple[str, int], bind: tuple[str, int] = ("127.0.0.1", 0)) -> None:
+        self.target = _resolve(target)
+        super().__init__(bind)
+
+    @property
+    def ready(self) -> bool:
+        """UDP needs no connection: always ready to send."""
+        return True
+
+    def _dest(self) -> tuple[str, int]:
+        return self.target
+
+    def _accept(self, src: tuple[str, int]) -> bool:
+        return src == self.target
 
 
 class TcpServer:
@@ -232,7 +258,7 @@ class TcpServer:
         self._srv.close()
 
 
-class UdpServer:
+class UdpServer(_UdpEnd):
     """The autopilot's end of the UDP link: bind, reply to whoever sent first.
 
     This is what PX4's ``simulator_mavlink start -u PORT`` does; used by the stand-in
@@ -240,62 +266,23 @@ class UdpServer:
     and dropped.
     """
 
-    stream = False
-
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14560)) -> None:
-        self.counters = LinkCounters()
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self._sock.bind(bind)
-        self._sock.setblocking(False)
+        super().__init__(bind)
         self.peer: tuple[str, int] | None = None
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        return self._sock.getsockname()
 
     @property
     def ready(self) -> bool:
         """Someone has sent to us (so we know where to answer)."""
         return self.peer is not None
 
-    def send(self, data: bytes) -> bool:
+    def _dest(self) -> tuple[str, int] | None:
+        return self.peer
+
+    def _accept(self, src: tuple[str, int]) -> bool:
         if self.peer is None:
-            return False
-        try:
-            self._sock.sendto(data, self.peer)
-            return True
-        except OSError:
-            self.counters.send_errors += 1
-            return False
-
-    def recv(self, timeout_s: float) -> list[bytes]:
-        out: list[bytes] = []
-        try:
-            readable, _, _ = select.select([self._sock], [], [], max(0.0, timeout_s))
-        except (OSError, ValueError):
-            return out
-        if not readable:
-            return out
-        while True:
-            try:
-                data, src = self._sock.recvfrom(_RECV_SIZE)
-            except BlockingIOError:
-                break
-            except OSError:
-                self.counters.send_errors += 1
-                break
-            if self.peer is None:
-                self.peer = src[:2]
-                self.counters.connects += 1
-            elif src[:2] != self.peer:
-                self.counters.foreign_datagrams += 1
-                continue
-            out.append(data)
-        return out
-
-    def close(self) -> None:
-        self._sock.close()
+            self.peer = src
+            self.counters.connects += 1
+        return src == self.peer
 
 
 class TcpClient:

@@ -516,6 +516,11 @@ class Estimator:
         self._cnt = dict.fromkeys(EstimatorCounters.__dataclass_fields__, 0)
         self._out: EstimatorOutput | None = None
 
+    def accuracy(self) -> tuple[float, float]:
+        """1-sigma position uncertainty [m] (horizontal: north variance, vertical) from
+        the filter covariances as last updated (ESTIMATOR_STATUS pos_*_accuracy)."""
+        return math.sqrt(max(self._ph[0][0], 0.0)), math.sqrt(max(self._pv[0][0], 0.0))
+
     def counters(self) -> EstimatorCounters:
         """Counts of refused or unusable input since the last :meth:`reset`."""
         return EstimatorCounters(**self._cnt)

@@ -89,6 +89,7 @@ def default_param_defs(hover_throttle: float, airframe_id: int = 4001) -> list[P
         ParamDef("MPC_Z_VEL_MAX_DN", 1.5, r, 0.5, 4.0, "[m/s] max descent speed"),
         ParamDef("MPC_Z_VEL_MAX_UP", 3.0, r, 0.5, 8.0, "[m/s] max ascent speed"),
         ParamDef("NAV_ACC_RAD", 2.0, r, 0.05, 200.0, "[m] waypoint acceptance radius"),
+        ParamDef("RTL_CONE_ANG", 45, i, 0, 90, "[deg] RTL cone half-angle (0 = no cone)"),
         ParamDef("RTL_RETURN_ALT", 30.0, r, 0.0, 150.0, "[m] RTL return altitude"),
         ParamDef("SYS_AUTOSTART", airframe_id, i, 0, 9999999, "airframe id"),
     ]

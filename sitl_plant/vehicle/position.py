@@ -9,10 +9,12 @@ MPC_Z_P 1.0, MPC_Z_VEL_P/I_ACC 4/2); tilt limited to ``tilt_max_deg``.
 
 :class:`Navigator` turns the current mode into position setpoints:
 hold (POSCTL, AUTO.LOITER, the failsafe Position/Hold), takeoff to MIS_TAKEOFF_ALT,
-land at MPC_LAND_SPEED, RTL (climb to RTL_RETURN_ALT above home, fly home, land) and
-AUTO.MISSION over MISSION_ITEM_INT-like items (NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND,
-NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH; DO/CONDITION items are
-stepped over), reporting which item is current and which were reached.
+land at MPC_LAND_SPEED, RTL (climb to the return altitude -- RTL_RETURN_ALT above home,
+lowered inside PX4's cone RTL_CONE_ANG -- fly home, land) and AUTO.MISSION over
+MISSION_ITEM_INT-like items (NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_LOITER_TIME,
+NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH; DO_CHANGE_SPEED sets the mission's speed limit;
+other DO/CONDITION items are stepped over), reporting which item is current and which
+were reached.
 
 Frames: ENU local position around the estimator origin [m]; geodetic items are
 converted by :mod:`autopilot.frames`. No clock: ``t_s`` is sim time [s].
@@ -37,6 +39,7 @@ NAV_LOITER_TIME = 19
 NAV_RETURN_TO_LAUNCH = 20
 NAV_LAND = 21
 NAV_TAKEOFF = 22
+DO_CHANGE_SPEED = 178
 # MAV_FRAME
 FRAME_GLOBAL = 0
 FRAME_LOCAL_NED = 1
@@ -253,14 +256,33 @@ class Navigator:
     mission: list[NavItem] = field(default_factory=list)
     mission_seq: int = 0
     mission_done: bool = False
+    #: DO_CHANGE_SPEED overrides [m/s] of the mission's limits (None = parameter default)
+    speed_xy_m_s: float | None = None
+    speed_up_m_s: float | None = None
+    speed_down_m_s: float | None = None
     _wp_reached_at: float | None = None
 
     def set_mission(self, items: list[NavItem], current: int = 0) -> None:
-        """Replace the mission (restarts from ``current``)."""
+        """Replace the mission (restarts from ``current``, default speeds)."""
         self.mission = sorted(items, key=lambda i: i.seq)
         self.mission_seq = current
         self.mission_done = False
         self._wp_reached_at = None
+        self.speed_xy_m_s = self.speed_up_m_s = self.speed_down_m_s = None
+
+    def change_speed(self, item: NavItem) -> None:
+        """MAV_CMD_DO_CHANGE_SPEED: param1 speed type (0 air / 1 ground: horizontal, 2
+        climb, 3 descent), param2 speed [m/s]; as PX4's navigator, a speed <= 0 (-1, -2)
+        or a non-finite one restores the default. The throttle (param3) is not used: the
+        position controller sets the thrust."""
+        v = item.param2 if math.isfinite(item.param2) and item.param2 > 0.0 else None
+        kind = int(item.param1) if math.isfinite(item.param1) else 1
+        if kind == 2:
+            self.speed_up_m_s = v
+        elif kind == 3:
+            self.speed_down_m_s = v
+        else:
+            self.speed_xy_m_s = v
 
     def set_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT."""
@@ -367,6 +389,11 @@ class Navigator:
         dist = math.hypot(home[0] - x, home[1] - y)
         acc = params.get("NAV_ACC_RAD", 2.0)
         if self.rtl_phase == "climb":
+            cone_deg = params.get("RTL_CONE_ANG", 0.0)
+            if 0.0 < cone_deg < 90.0:
+                # PX4's RTL cone: close to home the return altitude is the height of a cone
+                # of half-angle RTL_CONE_ANG standing on home, capped at RTL_RETURN_ALT
+                ret_alt = min(ret_alt, home[2] + dist / math.tan(math.radians(cone_deg)))
             target_alt = max(ret_alt, self.hold_enu_m[2]) if dist > acc else self.hold_enu_m[2]
             self.hold_enu_m = (self.hold_enu_m[0], self.hold_enu_m[1], target_alt)
             if z > target_alt - 0.3:
@@ -391,13 +418,25 @@ class Navigator:
         home: GeoOrigin | None,
     ) -> NavOutput:
         reached: list[int] = []
-        # step over DO/CONDITION items (they complete instantly)
+        # DO/CONDITION items complete instantly: DO_CHANGE_SPEED applies, others are skipped
         while (
             self.mission_seq < len(self.mission)
             and self.mission[self.mission_seq].command not in NAV_COMMANDS
         ):
-            reached.append(self.mission[self.mission_seq].seq)
+            it = self.mission[self.mission_seq]
+            if it.command == DO_CHANGE_SPEED:
+                self.change_speed(it)
+            reached.append(it.seq)
             self.mission_seq += 1
+        # a speed set by the mission can only lower the parameter limits (PX4 caps the
+        # cruise speed at MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*)
+        for key, v in (
+            ("vel_xy_max", self.speed_xy_m_s),
+            ("vel_up_max", self.speed_up_m_s),
+            ("vel_down_max", self.speed_down_m_s),
+        ):
+            if v is not None:
+                lim[key] = min(lim[key], v)
         if self.mission_seq >= len(self.mission) or origin is None or home is None:
             self.mission_done = True
             return NavOutput(

@@ -89,6 +89,8 @@ MISSION_MSG_IDS = frozenset(
     }
 )
 G0 = 9.80665
+#: Default local-frame origin (lat_deg, lon_deg, alt_m AMSL): the plant's default home
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,7 +131,7 @@ class VehicleConfig:
     ground_truth: bool = False
     lockstep_offboard: bool = False
     lockstep_deadline_ms: float = 10.0
-    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    home: tuple[float, float, float] = DEFAULT_HOME
     max_datagram_bytes: int = 4096
     max_commands_per_s: int = 200
 
@@ -278,6 +280,8 @@ class VirtualPixhawk:
         self._takeoff_alt_amsl: float | None = None
         self.params_dirty = False
         self._home_changed = False
+        #: why link messages were rejected (newest last); the runner logs and clears it
+        self.errors: deque[tuple[int, str]] = deque(maxlen=64)
 
     # ================================================================= HIL side
     def hil_greeting(self) -> list[bytes]:
@@ -594,6 +598,7 @@ class VirtualPixhawk:
         if cmdr.armed and cmdr.mode is FlightMode.AUTO_TAKEOFF:
             landed_state = md.LANDED_TAKEOFF
         prearm = self.attitude_valid and self.position_valid and not cmdr.terminated
+        acc_h, acc_v = self.estimator.accuracy() if self.estimator is not None else (0.0, 0.0)
         return Snapshot(
             time_usec=self.time_usec or 0,
             state=self.state,
@@ -621,6 +626,8 @@ class VirtualPixhawk:
             gps_valid=self.gps_valid,
             mission_seq=self.mission.current_seq,
             mission_total=len(self.mission.items),
+            pos_horiz_accuracy_m=acc_h,
+            pos_vert_accuracy_m=acc_v,
         )
 
     def _telemetry(self, t: float) -> None:
@@ -696,10 +703,10 @@ class VirtualPixhawk:
                 self._on_link_message(ln, msg)
             except (ValueError, TypeError, OverflowError, struct_error) as exc:
                 _counter(self.counts, "bad_fields")
-                LOG.debug("message %s rejected: %s", msg.get_type(), exc)
-            except Exception:  # untrusted input must never stop the vehicle
+                self.errors.append((logging.DEBUG, f"{msg.get_type()} rejected: {exc!r}"))
+            except Exception as exc:  # untrusted input must never stop the vehicle
                 _counter(self.counts, "message_errors")
-                LOG.exception("error handling %s", msg.get_type())
+                self.errors.append((logging.ERROR, f"error handling {msg.get_type()}: {exc!r}"))
         self._flush_events()
         return self.drain(name)
 
@@ -1015,6 +1022,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="wall seconds to wait for an offboard answer before running on (default 0.5)",
     )  # fmt: skip
     g.add_argument("--params-file", type=Path, default=None, help="persist parameters here")
+    lat, lon, alt = DEFAULT_HOME
+    g.add_argument("--home-lat", type=float, default=lat, help=f"local origin [deg] ({lat})")
+    g.add_argument("--home-lon", type=float, default=lon, help=f"local origin [deg] ({lon})")
+    g.add_argument("--home-alt", type=float, default=alt, help=f"local origin [m AMSL] ({alt})")
     g.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key file")
 
 
@@ -1045,6 +1056,18 @@ def _udp(bind: tuple[str, int]) -> socket.socket:
     return s
 
 
+def _home(args: argparse.Namespace) -> tuple[float, float, float]:
+    """(lat_deg, lon_deg, alt_m) of ``--home-*`` (the plant's home; checked finite)."""
+    lat, lon, alt = home = (
+        float(getattr(args, "home_lat", DEFAULT_HOME[0])),
+        float(getattr(args, "home_lon", DEFAULT_HOME[1])),
+        float(getattr(args, "home_alt", DEFAULT_HOME[2])),
+    )
+    if not (math.isfinite(lat + lon + alt) and abs(lat) <= 90.0 and abs(lon) <= 180.0):
+        raise ValueError(f"--home-lat/--home-lon/--home-alt out of range: {home}")
+    return home
+
+
 def build_vehicle(args: argparse.Namespace) -> VirtualPixhawk:
     """The :class:`VirtualPixhawk` described by parsed ``args`` (no sockets)."""
     from sitl_plant.vehicle.signing import load_key, signing_timestamp
@@ -1064,6 +1087,7 @@ def build_vehicle(args: argparse.Namespace) -> VirtualPixhawk:
         ground_truth=args.ground_truth,
         lockstep_offboard=args.lockstep_offboard,
         lockstep_deadline_ms=args.lockstep_deadline_ms,
+        home=_home(args),
     )
     key = load_key(args.signing_key) if getattr(args, "signing_key", None) else None
     links = ("offboard",) if getattr(args, "no_gcs", False) else ("offboard", "gcs")
@@ -1197,6 +1221,9 @@ def run_vehicle(args: argparse.Namespace, stop: threading.Event) -> int:
                                 ls.sendto(c, addr)
                             except OSError:
                                 _counter(vp.counts, "link_send_errors")
+                        while vp.errors:
+                            level, text = vp.errors.popleft()
+                            LOG.log(level, "%s link: %s", name, text)
                         send_hil(vp.drain("hil"))
             flush_links()
             # lockstep-offboard: never wait for the offboard side forever (wall clock)

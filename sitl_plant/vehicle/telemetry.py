@@ -44,6 +44,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
@@ -193,6 +194,8 @@ class Snapshot:
     battery_v, battery_a, battery_remaining, battery_mah : float
     prearm_ok, attitude_valid, position_valid, gps_valid : bool
     mission_seq, mission_total : int
+    pos_horiz_accuracy_m, pos_vert_accuracy_m : float
+        1-sigma position uncertainty of the estimator [m] (0 with ground truth).
     """
 
     time_usec: int
@@ -221,6 +224,22 @@ class Snapshot:
     gps_valid: bool
     mission_seq: int = 0
     mission_total: int = 0
+    pos_horiz_accuracy_m: float = 0.0
+    pos_vert_accuracy_m: float = 0.0
+
+
+#: ESTIMATOR_STATUS.flags of a valid attitude / a valid velocity + position solution
+#: (PX4 v1.14.3 sends 831 = 0x33F in the reference log once GPS is fused)
+ESTIMATOR_FLAGS_ATTITUDE = M.ESTIMATOR_ATTITUDE
+ESTIMATOR_FLAGS_POSITION = (
+    M.ESTIMATOR_VELOCITY_HORIZ
+    | M.ESTIMATOR_VELOCITY_VERT
+    | M.ESTIMATOR_POS_HORIZ_REL
+    | M.ESTIMATOR_POS_HORIZ_ABS
+    | M.ESTIMATOR_POS_VERT_ABS
+    | M.ESTIMATOR_PRED_POS_HORIZ_REL
+    | M.ESTIMATOR_PRED_POS_HORIZ_ABS
+)
 
 
 def _i(v: float, lo: int, hi: int) -> int:
@@ -373,6 +392,16 @@ class TelemetryBuilder:
     def _extended_sys_state(self, s: Snapshot):
         return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
 
+    def _estimator_status(self, s: Snapshot):
+        flags = ESTIMATOR_FLAGS_ATTITUDE if s.attitude_valid else 0
+        if s.position_valid:
+            flags |= ESTIMATOR_FLAGS_POSITION
+        # innovation test ratios are not computed by our filter: 0 (= passing) is sent
+        return self.mav.estimator_status_encode(
+            s.time_usec, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            s.pos_horiz_accuracy_m, s.pos_vert_accuracy_m,
+        )  # fmt: skip
+
     def _system_time(self, s: Snapshot):
         return self.mav.system_time_encode(0, s.time_usec // 1000)
 
@@ -424,6 +453,7 @@ class TelemetryBuilder:
         M.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
         M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _extended_sys_state,
         M.MAVLINK_MSG_ID_SYSTEM_TIME: _system_time,
+        M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: _estimator_status,
         M.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
         M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
         M.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,
