@@ -243,11 +243,13 @@ class Daemon:
         self._fence = mission.geofence
         self._status_tty = bool(getattr(self.status_out, "isatty", lambda: False)())
         self._status_len = 0
+        self._run_start_mono: float | None = None
 
     # ================================================================== main loop
     def run(self) -> FlightResult:
         """Fly the mission; always returns (never raises for link or vehicle problems)."""
         self._say(f"waiting for vehicle {self.cfg.sysid} on {self.cfg.url}")
+        self._run_start_mono = self.mono()
         old = self._install_signals()
         try:
             while self.finish is None:
@@ -832,6 +834,9 @@ class Daemon:
             "exit_name": code.name,
             "message": message,
             "sim_time_s": float(arr["t_mission_s"][-1]) if arr["t_mission_s"].size else 0.0,
+            "wall_time_s": (
+                self.mono() - self._run_start_mono if self._run_start_mono is not None else 0.0
+            ),
             "onset_s": onset,
             "hold_enu_m": list(hold.pos_enu_m) if hold is not None else None,
             "metrics": m["metrics"] if m else None,

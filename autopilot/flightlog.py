@@ -153,16 +153,17 @@ def step_metrics(
     }
 
 
+def json_clean(o: Any) -> Any:
+    """``o`` with every non-finite float (NaN, inf) replaced by None, for strict JSON."""
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: json_clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_clean(v) for v in o]
+    return o
+
+
 def write_summary(path: Path, summary: dict[str, Any]) -> None:
     """Write ``summary.json`` (NaN / inf become null)."""
-
-    def clean(o: Any) -> Any:
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        return o
-
-    path.write_text(json.dumps(clean(summary), indent=2, sort_keys=False) + "\n")
+    path.write_text(json.dumps(json_clean(summary), indent=2, sort_keys=False) + "\n")

@@ -15,7 +15,7 @@ The stand-in is :class:`sitl_plant.hil.codec.ScriptedAutopilot` (answers each
 HIL_SENSOR with one HIL_ACTUATOR_CONTROLS, same time_usec, hover throttle, armed), so
 the autopilot side costs one MAVLink decode + encode per frame.
 
-    python benchmarks/bench_hil.py                 # all three, 20 sim-seconds each
+    python benchmarks/bench_hil.py                 # all five, 20 sim-seconds each
     python benchmarks/bench_hil.py --transport udp --duration 60 --sensors gazebo
 """
 

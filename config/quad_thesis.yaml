@@ -97,7 +97,8 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     lag_filter_s: 0.0                   # lead-lag pole T_f [s]; 0 = pure lead (perfect state)
     int_band_m: 0.05                    # sigma pauses while |e| > 5 cm (a gust: no wind-up) ...
     int_hold_s: 1.5                     # ... for up to 1.5 s (a lasting wind is integrated)
-    tilt_max_deg: 40.0
+    tilt_max_deg: 40.0                  # a cone: the true tilt, not |phi| and |theta| apart
+    vert_acc_min_g: 0.5                 # o_z + g >= 0.5 g: no near-free-fall tilt swings
     use_integral: 1.0
     use_beta_nn: 1.0
     use_alpha_nn: 1.0

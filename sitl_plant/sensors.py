@@ -391,14 +391,12 @@ class SensorSuite:
                 ch.phi, ch.sigma_b = nz.bias_step(dt_s)
             phi, sb = ch.phi, ch.sigma_b
             ch.bias = [phi * b + sb * w for b, w in zip(ch.bias, self._normals(ch.n), strict=True)]
+        # (list comprehensions: faster than generators here, 4 calls per HIL_SENSOR frame)
         sw = ch.white
         if sw > 0.0:
-            white = self._normals(ch.n)
-            return tuple(
-                v + t + b + sw * w
-                for v, t, b, w in zip(values, ch.turn_on, ch.bias, white, strict=True)
-            )
-        return tuple(v + t + b for v, t, b in zip(values, ch.turn_on, ch.bias, strict=True))
+            parts = zip(values, ch.turn_on, ch.bias, self._normals(ch.n), strict=True)
+            return tuple([v + t + b + sw * w for v, t, b, w in parts])
+        return tuple([v + t + b for v, t, b in zip(values, ch.turn_on, ch.bias, strict=True)])
 
     # ------------------------------------------------------------------ HIL_SENSOR
     def sample(self, truth: Truth) -> SensorSample:

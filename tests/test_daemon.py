@@ -212,7 +212,7 @@ def test_arm_refused_exits_cleanly_never_armed():
 
 @pytest.mark.timeout(30)
 def test_no_heartbeat_exits_with_clear_message():
-    res, vlog, v = fly(vehicle={"heartbeat": False})
+    res, vlog, v = fly(vehicle={"heartbeat": False}, handover={"heartbeat_timeout_s": 1.0})
     assert res.code == ExitCode.NO_VEHICLE
     assert "no vehicle heartbeat" in res.message
     assert not vlog.setpoints and _never_armed(vlog)
@@ -220,7 +220,7 @@ def test_no_heartbeat_exits_with_clear_message():
 
 @pytest.mark.timeout(30)
 def test_wrong_sysid_exits_with_clear_message():
-    res, vlog, v = fly(vehicle={"sysid": 7})
+    res, vlog, v = fly(vehicle={"sysid": 7}, handover={"heartbeat_timeout_s": 1.0})
     assert res.code == ExitCode.WRONG_VEHICLE
     assert "heard system(s) 7" in res.message
     assert not vlog.setpoints and _never_armed(vlog)

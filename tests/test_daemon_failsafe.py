@@ -1,8 +1,9 @@
 """Each daemon failsafe, against the scripted vehicle over real loopback UDP.
 
-stale telemetry (hold level at hover), link loss through a UDP proxy (LOITER/LAND and
-stop commanding), invalid setpoints never sent, geofence exit (LAND), SIGINT/SIGTERM
-(LOITER, or LAND below 0.5 m), a second controller (refuse / stop).
+link loss through a UDP proxy (LAND and stop commanding), invalid setpoints never sent,
+geofence exit (LAND), SIGINT/SIGTERM (LOITER, or LAND below 0.5 m), a second controller
+(refuse / stop). The 0.3 s level-hover hold and the 1 s hand-back, at their default
+thresholds, are in tests/test_daemon_clocked.py.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from conftest import REPO, free_udp_port
 from test_daemon import PdPosition, fly
 from test_daemon_fakevehicle import FakeVehicle
 
-from autopilot import frames
 from autopilot.link.offboard import ExitCode
 from autopilot.types import AttitudeCommand
 
@@ -51,37 +51,6 @@ def wait_until(cond, timeout_s: float) -> bool:
 
 def in_mission(d) -> bool:
     return d.mission_t0 is not None
-
-
-@pytest.mark.timeout(60)
-def test_stale_telemetry_holds_level_at_hover_then_resumes():
-    """GIVEN telemetry silent for 0.6 s THEN level hover setpoints, then the mission resumes."""
-    marks = {}
-
-    def during(d, v):
-        assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.2, 15.0)
-        v.cut_telemetry = True
-        marks["cut"] = time.monotonic()
-        time.sleep(0.6)
-        v.cut_telemetry = False
-        marks["restore"] = time.monotonic()
-
-    res, vlog, v = fly(
-        mission_text=HOVER_MISSION,
-        during=during,
-        vehicle={"lockstep": False, "speed": 2.0},
-        cfg={"stale_hold_s": 0.2, "stale_abort_s": 1.5},  # wide margins on a loaded machine
-    )
-    assert res.code == ExitCode.OK, res.message
-    events = " ".join(res.summary["events"])
-    assert "holding level at hover thrust" in events and "resuming the mission" in events
-    hover = v.hover
-    late = [m for t, m in vlog.setpoints if marks["cut"] + 0.3 < t < marks["restore"] - 0.02]
-    assert late, "the stream must go on while telemetry is stale"
-    for m in late:
-        axis = frames.quat_rotate(frames.quat_normalize(tuple(m.q)), (0.0, 0.0, -1.0))
-        assert axis[2] == pytest.approx(-1.0, abs=1e-6)  # level
-        assert m.thrust == pytest.approx(hover, abs=1e-6)
 
 
 class UdpProxy:
@@ -125,10 +94,11 @@ class UdpProxy:
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("mode", ["AUTO.LOITER", "AUTO.LAND"])
-def test_link_loss_mid_flight_via_udp_proxy(mode):
-    """GIVEN telemetry cut by a proxy mid-flight THEN within ~1 s the daemon asks for LOITER/LAND,
-    stops commanding, and the vehicle ends in that mode (still armed only if loitering)."""
+def test_link_loss_mid_flight_via_udp_proxy():
+    """GIVEN telemetry cut by a proxy mid-flight and ``--link-loss land`` THEN within ~1 s the
+    daemon asks for AUTO.LAND, stops commanding, and the vehicle ends in AUTO.LAND.
+    (The default, AUTO.LOITER, is flown through the SITL in tests/test_e2e_fly.py.)"""
+    mode = "AUTO.LAND"
     from dataclasses import replace
 
     from conftest import CONFIG
@@ -380,9 +350,7 @@ def test_vehicle_clock_going_back_aborts():
         assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.0, 15.0)
         v.t = 1.0  # the vehicle "reboots" its clock in flight (mission began near t = 4 s)
 
-    res, vlog, v = fly(
-        mission_text=HOVER_MISSION, during=during, vehicle={"lockstep": False, "speed": 2.0}
-    )
+    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
     assert res.code == ExitCode.FLIGHT_ABORTED, res.message
     assert "clock went back" in res.message
     assert v.mode in ("AUTO.LOITER", "AUTO.LAND")

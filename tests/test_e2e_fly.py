@@ -10,39 +10,29 @@ steady-state error within 0.01 m.
 from __future__ import annotations
 
 import json
+import math
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import REPO
 
+from autopilot.commands.demo import free_udp_ports, sitl_command
+
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
-
-
-def _ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     """One step-mission flight through the SITL, and the in-process reference run."""
     log = tmp_path_factory.mktemp("e2e")
-    p_daemon, p_hil, p_off = _ports(3)
-    sitl_cmd = [
-        sys.executable, "-m", "sitl_plant.cli", "run", "--lockstep-offboard", "--speed", "0",
-        "--no-gcs", "--sensors", "ideal", "--ground-truth",
-        "--hil-udp", f"127.0.0.1:{p_hil}", "--offboard-bind", f"127.0.0.1:{p_off}",
-        "--offboard-remote", f"127.0.0.1:{p_daemon}",
-    ]  # fmt: skip
+    p_daemon, p_hil, p_off = free_udp_ports(3)
+    # sitl-plant run --lockstep-offboard --speed 0 --sensors ideal --ground-truth (as the demo)
+    sitl_cmd = sitl_command(p_daemon, p_hil, p_off, realistic=False)
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", "config/missions/step.yaml",
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--controller", "smc-nn",
@@ -98,6 +88,11 @@ def test_step_mission_flies_lands_and_logs(flight):
     summary = json.loads(fly.stdout)  # --json: the summary object and nothing else on stdout
     assert summary["status"] == "ok" and summary["message"] == "landed and disarmed"
     assert summary == json.loads((flight["log"] / "summary.json").read_text())
+    # the metrics schema of `sitl-plant sim --json`: its every key, and the same per-axis keys
+    sim = flight["sim"]
+    assert set(sim) <= set(summary), set(sim) - set(summary)
+    for axis in "xyz":
+        assert set(summary["metrics"][axis]) == set(sim["metrics"][axis])
     assert summary["link"]["frame_synced"] is True
     assert summary["link"]["interventions"] == 0
     # the tlog holds both directions and is readable by pymavlink
@@ -113,6 +108,33 @@ def test_step_mission_flies_lands_and_logs(flight):
         (1, "HEARTBEAT"),
         (1, "COMMAND_ACK"),
     } <= seen
+    # ... and by pymavlink's own mavlogdump.py, as a user would read it
+    dump = subprocess.run(
+        [sys.executable, str(Path(sys.executable).parent / "mavlogdump.py"), "--format", "csv"]
+        + ["--types", "SET_ATTITUDE_TARGET", str(flight["log"] / "flight.tlog")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert dump.returncode == 0, dump.stderr[-2000:]
+    rows = dump.stdout.splitlines()
+    head = rows[0].split(",")
+    assert head[0] == "timestamp" and "SET_ATTITUDE_TARGET.thrust" in head
+    i_mask = head.index("SET_ATTITUDE_TARGET.type_mask")
+    assert len(rows) > 1000 and {r.split(",")[i_mask] for r in rows[1:]} == {"7"}
+    # controller internals: flight.npz and flight.csv hold the same columns and rows
+    import csv
+
+    with np.load(flight["log"] / "flight.npz") as z, open(flight["log"] / "flight.csv") as fh:
+        table = list(csv.reader(fh))
+        assert table[0] == list(z.files)
+        assert len(table) - 1 == z["t_s"].size > 1000
+        for col in ("t_mission_s", "ref_pos_enu_m_x", "pos_enu_m_z", "thrust_n", "alpha_x"):
+            assert col in z.files
+        for col in ("s_x", "att_ref_rad_phi", "q_sp_w"):
+            assert col in z.files and np.all(np.isfinite(z[col]))
+        k = z.files.index("thrust_n")
+        assert float(table[-1][k]) == pytest.approx(z["thrust_n"][-1], rel=1e-8)
 
 
 def test_step_metrics_match_in_process_simulation(flight):
@@ -146,7 +168,12 @@ class _Proxy:
         self.daemon, self.sitl = ("127.0.0.1", daemon_port), ("127.0.0.1", sitl_port)
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
+        self.up_parser = mavlink2.MAVLink(None)  # daemon -> SITL
+        self.up_parser.robust_parsing = True
         self.cut = False
+        self.cut_mono = math.inf
+        self.last_sp_mono = -math.inf  # last SET_ATTITUDE_TARGET from the daemon
+        self.mode_request_mono = math.inf  # first DO_SET_MODE after the cut
         self.cut_at_alt_m = 1.0
         self.alt_m, self.armed, self.mode = 0.0, False, 0
         self.modes_after_cut: list[int] = []
@@ -168,6 +195,12 @@ class _Proxy:
                 except OSError:
                     continue
                 if s is self.back:
+                    now = time.monotonic()
+                    for m in self.up_parser.parse_buffer(data) or []:
+                        if m.get_type() == "SET_ATTITUDE_TARGET":
+                            self.last_sp_mono = now
+                        elif m.get_type() == "COMMAND_LONG" and m.command == 176 and self.cut:
+                            self.mode_request_mono = min(self.mode_request_mono, now)
                     self.front.sendto(data, self.sitl)
                     continue
                 for m in self.parser.parse_buffer(data) or []:
@@ -184,7 +217,7 @@ class _Proxy:
                     and self.mode == offboard
                     and self.alt_m > self.cut_at_alt_m
                 ):
-                    self.cut = True
+                    self.cut, self.cut_mono = True, time.monotonic()
                 if not self.cut:
                     self.back.sendto(data, self.daemon)
 
@@ -201,14 +234,10 @@ def test_link_loss_through_a_proxy_hands_the_sitl_to_loiter_or_land():
     the vehicle to LOITER/LAND (it ends there) and `autopilot fly` exits 7."""
     from autopilot.link.codec import px4_custom_mode
 
-    p_daemon, p_hil, p_off, p_front = _ports(4)
+    p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = _Proxy(p_front, p_daemon, p_off)
-    sitl_cmd = [
-        sys.executable, "-m", "sitl_plant.cli", "run", "--lockstep-offboard", "--speed", "1",
-        "--no-gcs", "--sensors", "ideal", "--ground-truth",
-        "--hil-udp", f"127.0.0.1:{p_hil}", "--offboard-bind", f"127.0.0.1:{p_off}",
-        "--offboard-remote", f"127.0.0.1:{p_front}",
-    ]  # fmt: skip
+    # real time (speed 1), so PX4-style offboard-loss timing (sim time) is comparable
+    sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=1.0)
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", "config/missions/step.yaml",
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json",
@@ -218,9 +247,12 @@ def test_link_loss_through_a_proxy_hands_the_sitl_to_loiter_or_land():
     )
     try:
         fly = subprocess.run(fly_cmd, cwd=REPO, capture_output=True, text=True, timeout=90)
-        import time
-
-        time.sleep(2.5)  # let the SITL settle into the requested mode
+        handed_back = (px4_custom_mode("AUTO.LOITER"), px4_custom_mode("AUTO.LAND"))
+        end = time.monotonic() + 5.0  # let the SITL's heartbeat show the requested mode
+        while time.monotonic() < end and not (
+            proxy.modes_after_cut and proxy.modes_after_cut[-1] in handed_back
+        ):
+            time.sleep(0.05)
     finally:
         sitl.terminate()
         try:
@@ -231,6 +263,10 @@ def test_link_loss_through_a_proxy_hands_the_sitl_to_loiter_or_land():
     assert proxy.cut, "the flight never reached the cut altitude"
     assert fly.returncode == 7, fly.stderr[-2000:]
     assert "telemetry lost" in json.loads(fly.stdout)["message"]
+    # within the failsafe's bounds: the hand-back request > 1 s and the stream stops
+    # (stale_abort_s = 1 s after the last telemetry; 0.5 s margin for a loaded machine)
+    assert 0.9 <= proxy.mode_request_mono - proxy.cut_mono < 1.5
+    assert proxy.last_sp_mono - proxy.cut_mono < 1.5
     assert proxy.modes_after_cut, "no heartbeat observed after the cut"
     assert proxy.modes_after_cut[-1] in (
         px4_custom_mode("AUTO.LOITER"),

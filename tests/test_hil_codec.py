@@ -83,6 +83,24 @@ def test_hil_sensor_bytes_equal_pymavlinks_pack(t_us, v, fields, sensor_id):
         assert enc.hil_sensor(t_us, s, sensor_id) == want
 
 
+@given(
+    st.integers(0, 2**64 - 1),
+    st.lists(finite32, min_size=0, max_size=16),
+    st.booleans(),
+    st.booleans(),
+)
+def test_hil_actuator_controls_bytes_equal_pymavlinks_pack(t_us, c, armed, lockstep):
+    enc = codec.HilEncoder(system_id=1, component_id=1)
+    ref = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    padded = c + [0.0] * (16 - len(c))
+    for seq in range(2):
+        ref.seq = seq
+        want = ref.hil_actuator_controls_encode(
+            t_us, padded, 129 if armed else 1, 1 if lockstep else 0
+        ).pack(ref)
+        assert enc.hil_actuator_controls(t_us, c, armed, lockstep) == want
+
+
 def test_sequence_number_advances_per_message():
     enc = codec.HilEncoder()
     seqs = [parse_one(enc.hil_sensor(4000 * k, sample())).get_seq() for k in range(3)]
@@ -299,3 +317,22 @@ def test_unknown_message_id_counts_as_bad():
     frame[7:10] = (60000).to_bytes(3, "little")
     res = codec.HilDecoder().datagram(bytes(frame))
     assert res.messages == [] and res.n_bad == 1
+
+
+def test_datagram_of_several_frames_with_a_corrupt_one():
+    enc = codec.HilEncoder(1, 1)
+    a = enc.hil_actuator_controls(8, [0.5] * 4, True)
+    hb = enc.autopilot_heartbeat()
+    corrupt = bytearray(enc.hil_actuator_controls(12, [0.25] * 4, True))
+    corrupt[-1] ^= 0x55  # CRC
+    res = codec.HilDecoder().datagram(a + bytes(corrupt) + hb)
+    assert [m.get_msgId() for m in res.messages] == [93, 0] and res.n_bad == 1
+    # the whole-frame path gives the same messages as pymavlink's byte-stream parser
+    ref = codec.HilDecoder().stream(a + hb).messages
+    assert [m.to_dict() for m in codec.HilDecoder().datagram(a + hb).messages] == [
+        m.to_dict() for m in ref
+    ]
+    # a signed frame (incompat flag 1) is left to the parser; unsigned-only dialect: bad
+    signed = bytearray(hb)
+    signed[2] = 1
+    assert codec.HilDecoder().datagram(bytes(signed)).messages == []

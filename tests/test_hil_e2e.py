@@ -115,6 +115,8 @@ def test_disarmed_stays_on_the_ground(quad_config, kind):
     assert plant.stats.physics_periods > 200
     acc = link.ap.last_sensor.accel_frd_m_s2
     assert acc[2] == pytest.approx(-9.81, abs=3 * 0.05)  # specific force at rest, FRD
+    assert link.ap.last_sensor.fields_updated == 0x1BFF  # everything fresh (default profile)
+    assert link.ap.sensor_count == plant.stats.sensor_frames  # every frame arrived, id 0
 
 
 def test_second_udp_peer_and_garbage_are_counted_not_obeyed(quad_config):
@@ -226,6 +228,39 @@ def test_cli_external_plant_over_udp(quad_config):
     assert math.isclose(ap.last_sensor.accel_frd_m_s2[2], -9.81, abs_tol=1e-3)
 
 
+def test_cli_external_plant_over_tcp(quad_config):
+    """`sitl-plant run --autopilot external --hil-tcp PORT`: the stand-in connects as PX4."""
+    from sitl_plant.cli import main
+
+    port = free_tcp_port()
+    ap = codec.ScriptedAutopilot([quad_config.airframe.hover_throttle] * 4, armed=True,
+                                 stream=True)  # fmt: skip
+    client = TcpClient(("127.0.0.1", port))
+    stop = threading.Event()
+
+    def autopilot():
+        if client.connect(10.0):
+            run_standin_autopilot(ap, client, stop)
+
+    th = threading.Thread(target=autopilot, daemon=True)
+    th.start()
+    try:
+        rc = main([
+            "run", "--autopilot", "external", "--hil-tcp", str(port), "--speed", "0",
+            "--duration", "1.0", "--sensors", "ideal", "--initial-pos", "0,0,2",
+            "--hover-start", "--log-level", "WARNING",
+        ])  # fmt: skip
+    finally:
+        stop.set()
+        th.join(2.0)
+        client.close()
+    assert rc == 0
+    assert ap.first_sensor_usec == 4000 and ap.non_increasing_time == 0
+    assert ap.answered > 200 and (511, 0) in ap.command_acks  # 200 Hz ground truth asked
+    assert ap.state_count > 150
+    assert ap.last_sensor.pressure_alt_m == pytest.approx(488.0 + 2.0, abs=1e-3)
+
+
 def test_cli_reports_bad_config(tmp_path, capsys):
     from sitl_plant.cli import main
 
@@ -235,6 +270,24 @@ def test_cli_reports_bad_config(tmp_path, capsys):
                "--hil-udp", f"127.0.0.1:{free_udp_port()}"])  # fmt: skip
     assert rc == 2
     assert "bad.yaml" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--hil-udp", "localhost:notaport"], "bad address 'localhost:notaport'"),
+        (["--speed", "-1"], "speed must be >= 0"),
+        (["--motor-order", "px4_quad_x"], "px4_quad_x"),  # an X order on the "+" airframe
+        (["--sensor-rate-hz", "0"], "--sensor-rate-hz"),
+    ],
+)
+def test_cli_rejects_bad_options(argv, message, capsys):
+    from sitl_plant.cli import main
+
+    safe = ["--hil-udp", f"127.0.0.1:{free_udp_port()}"]  # never a fixed port (argv wins)
+    rc = main(["run", "--autopilot", "external", "--duration", "0.1", *safe, *argv])
+    assert rc == 2
+    assert message in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("link", ["udp", "tcp"])

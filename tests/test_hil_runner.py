@@ -206,7 +206,8 @@ def test_set_message_interval_is_honoured_and_acked(quad_config):
     assert (511, 0) in ap.command_acks  # ACCEPTED
     assert 190 <= ap.state_count <= 201  # 200 Hz
     assert ap.gps_count == 10  # 10 Hz
-    assert ap.heartbeats >= 1
+    # 1 Hz from t = 4 ms (one in this run), plus one in answer to the autopilot's first message
+    assert ap.heartbeats == 2
 
     ap2 = codec.ScriptedAutopilot([0.0] * 4, armed=False, boot_us=0)
     ap2._greeted = True  # an autopilot that never asks: default 50 Hz

@@ -63,6 +63,80 @@ def test_reference_model_passes_a_consistent_ramp_without_lag():
     assert a == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.parametrize("v_jump", [0.6, -1.1, 1.4])
+def test_reference_model_velocity_jump_stays_within_acc_max(v_jump):
+    # a path corner: the raw velocity jumps from 0 to v_jump (position continuous); the
+    # plan must respect acc_max too (it reached 2.5 x acc_max before: track diverged)
+    acc = 2.2
+    m = PositionReferenceModel(acc)
+    dt = 0.001
+    m.update(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    accs, xs, vs = [], [], []
+    for k in range(1, 6000):
+        x, v, a = m.update(v_jump * k * dt, v_jump, 0.0, dt, 0.0, 0.0)
+        accs.append(a)
+        xs.append(x - v_jump * k * dt)
+        vs.append(v)
+    assert max(abs(a) for a in accs) <= acc * 1.005
+    assert max(abs(b - a) for a, b in zip(accs, accs[1:], strict=False)) < 0.05  # smooth
+    assert abs(vs[0]) < abs(v_jump) * 0.01  # the shaped velocity starts continuous
+    assert xs[-1] == 0.0 and vs[-1] == v_jump  # back on the raw path, exactly
+
+
+def test_reference_model_jump_during_a_plan_stays_within_acc_max():
+    # a velocity jump while a step plan is still running (deviation and its first three
+    # derivatives all nonzero)
+    acc = 2.2
+    m = PositionReferenceModel(acc)
+    dt = 0.001
+    m.update(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    accs = []
+    for k in range(1, 8000):
+        t = k * dt
+        p, v = (1.0, 0.0) if t < 0.6 else (1.0 - 0.9 * (t - 0.6), -0.9)
+        accs.append(m.update(p, v, 0.0, dt, 0.0, 0.0)[2])
+    assert max(abs(a) for a in accs) <= acc * 1.005
+    assert m.tau >= m.T  # the plan has ended: the raw reference again
+
+
+def test_tilt_limit_is_a_cone_on_the_true_tilt(quad_config):
+    # GIVEN a demand far away on x and y at once: both angles would clip at 40 deg (a true
+    # tilt of 54 deg); the cone keeps the true tilt at 40 deg and the vertical demand
+    g = SmcNnPlusGains(use_smooth_ref=0.0)
+    pos = SmcNnPlusPosition(quad_config, g)
+    ref = Reference(0.0, (5.0, -5.0, 2.0))
+    out = pos.update(0.0, _state(), ref)
+    phi, theta, _ = out.euler_rad
+    tilt = math.degrees(math.acos(math.cos(phi) * math.cos(theta)))
+    assert tilt == pytest.approx(g.tilt_max_deg, abs=1e-6)
+    assert phi > 0.0 and theta > 0.0  # towards +x (pitch) and -y (roll), direction kept
+    af = quad_config.airframe
+    vertical = out.thrust_n * math.cos(phi) * math.cos(theta)
+    assert vertical == pytest.approx(af.mass_kg * af.gravity_m_s2, rel=1e-6)
+    # without the anti-windup: the thesis's per-angle clip (eq. 3.19)
+    raw = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_antiwindup=0.0))
+    phi, theta, _ = raw.update(0.0, _state(), ref).euler_rad
+    assert math.degrees(phi) == pytest.approx(40.0) and math.degrees(theta) == pytest.approx(40.0)
+
+
+def test_vertical_demand_floor_bounds_the_tilt_near_free_fall(quad_config):
+    # GIVEN the reference 3 m below (the law asks for about free fall) and 5 cm aside
+    g = SmcNnPlusGains(use_smooth_ref=0.0)
+    pos = SmcNnPlusPosition(quad_config, g)
+    ref = Reference(0.0, (0.05, 0.0, -1.0))
+    out = pos.update(0.0, _state(), ref)
+    phi, theta, _ = out.euler_rad
+    af = quad_config.airframe
+    vertical = out.thrust_n * math.cos(phi) * math.cos(theta) / af.mass_kg
+    # THEN the vertical specific force is held at the floor and the tilt stays moderate
+    assert vertical == pytest.approx(g.vert_acc_min_g * af.gravity_m_s2, rel=1e-6)
+    assert 0.0 < math.degrees(theta) < 25.0
+    # with the thesis's 0.1 g floor the same small demand tilts far more
+    raw = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_antiwindup=0.0))
+    _, theta_raw, _ = raw.update(0.0, _state(), ref).euler_rad
+    assert theta_raw > 1.5 * theta
+
+
 def test_zero_error_gives_hover_thrust_and_zero_torque(quad_config):
     ctrl = build_smc_nn_plus(quad_config)
     out = ctrl.update(0.0, _state(), Reference(0.0, (0.0, 0.0, 2.0)))

@@ -38,6 +38,15 @@ def parse_hil(chunks):
 
 
 # ------------------------------------------------------------------ HIL side
+def stream_50hz(vp, gcs, t_us: int, n: int = 10) -> int:
+    """Level setpoints (thrust 0.3) at 50 Hz over ``n`` 20 ms rest frames; returns the next t."""
+    for _ in range(n):
+        gcs.setpoint(0.3)
+        rest_feed(vp, t_us, 5)
+        t_us += 20000
+    return t_us
+
+
 def test_hil_greeting_then_one_actuator_reply_per_sensor_frame():
     vp = make_vehicle(ground_truth=True)
     msgs = parse_hil(rest_feed(vp, 4000, 10))
@@ -101,11 +110,7 @@ def test_offboard_gating_exactly_as_observed_on_px4():
     assert gcs.command(ARM, 1).result == md.TEMPORARILY_REJECTED
     assert any("Arming denied" in m.text for m in gcs.of_type("STATUSTEXT"))
     # stream at 50 Hz: ARM accepted
-    t = 444000
-    for _ in range(10):
-        gcs.setpoint(0.3)
-        rest_feed(vp, t, 5)
-        t += 20000
+    stream_50hz(vp, gcs, 444000)
     assert gcs.command(ARM, 1).result == md.ACCEPTED
     assert vp.commander.armed
     del hb
@@ -341,11 +346,7 @@ def test_mission_upload_download_and_mission_mode():
 def test_bad_input_is_counted_and_never_reaches_the_motors():
     vp, gcs = booted()
     gcs.command(SET_MODE, 1, 6, 0)
-    t = 404000
-    for _ in range(10):
-        gcs.setpoint(0.3)
-        rest_feed(vp, t, 5)
-        t += 20000
+    t = stream_50hz(vp, gcs, 404000)
     assert gcs.command(ARM, 1).result == md.ACCEPTED
     good = vp.offboard.last
     frame = gcs.mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.3).pack(gcs.mav)

@@ -174,3 +174,18 @@ def test_mission_do_change_speed_is_flown():
     assert 0.8 < sum(cruise) / len(cruise) < 1.15 and max(speeds) < 1.3
     gcs.poll()
     assert 1 in [m.seq for m in gcs.received if m.get_type() == "MISSION_ITEM_REACHED"]
+
+
+def test_plant_config_overrides_reach_the_vehicle():
+    """``sitl-plant run --set`` hands its overrides over as ``args.set``: a heavier airframe
+    gives a higher MPC_THR_HOVER; a bad key is refused with its name (exit status 2)."""
+    base = runner.build_vehicle(_args([])).params["MPC_THR_HOVER"]
+    heavy = _args([])
+    heavy.set = ["airframe.mass_kg=1.5"]
+    assert runner.build_vehicle(heavy).params["MPC_THR_HOVER"] > base + 0.05
+    assert runner.READS_CONFIG_OVERRIDES
+    bad = _args([])
+    bad.set = ["airframe.no_such_key=1"]
+    with pytest.raises(ValueError, match="no_such_key"):
+        runner.build_vehicle(bad)
+    assert runner.run_vehicle(bad, None) == 2

@@ -186,3 +186,39 @@ def test_signed_link_rejects_unsigned_except_heartbeat():
     assert parsed(cmd_wrong) == ["BAD_DATA"]
     c = signing.signing_counts(vehicle)
     assert c["rejected"] == 2 and c["sig_good"] == 1 and c["unsigned_accepted"] == 1
+
+
+#: Streams of the reference log the virtual Pixhawk does not send (docs, section 10)
+NOT_SENT = {"DISTANCE_SENSOR", "OPEN_DRONE_ID_LOCATION", "OPEN_DRONE_ID_SYSTEM", "PING",
+            "POSITION_TARGET_LOCAL_NED", "SCALED_PRESSURE", "SERVO_OUTPUT_RAW", "TIMESYNC",
+            "UTM_GLOBAL_POSITION", "VIBRATION"}  # fmt: skip
+
+
+def test_stream_rates_match_the_real_px4_log():
+    """Every periodic stream of PX4 v1.14.3's onboard link (reference tlog) is sent at
+    PX4's rate (within 10 %; GPS_RAW_INT follows the GPS, 5 Hz here), or listed above."""
+    from pymavlink import mavutil
+
+    from tests.conftest import REFERENCE_TLOG
+    from tests.test_vehicle_helpers import Gcs, make_vehicle, rest_feed
+
+    log = mavutil.mavlink_connection(str(REFERENCE_TLOG))
+    cnt: Counter[str] = Counter()
+    t0 = t1 = None
+    while (m := log.recv_match()) is not None:
+        if m.get_srcSystem() != 1:
+            continue
+        t0 = m._timestamp if t0 is None else t0
+        t1 = m._timestamp
+        cnt[m.get_type()] += 1
+    px4 = {k: v / (t1 - t0) for k, v in cnt.items() if v / (t1 - t0) >= 0.4}
+    vp = make_vehicle(ground_truth=True)
+    gcs = Gcs(vp)
+    rest_feed(vp, 4000, 250 * 10)  # 10 s of sim time
+    ours = Counter(m.get_type() for m in gcs.poll())
+    for name, rate in px4.items():
+        if name in NOT_SENT:
+            assert ours[name] == 0, name
+            continue
+        expect = 5.0 if name == "GPS_RAW_INT" else rate
+        assert ours[name] / 10.0 == pytest.approx(expect, rel=0.1), name

@@ -172,6 +172,7 @@ def main(args: argparse.Namespace) -> int:
     from autopilot.link.offboard import ExitCode
     from autopilot.link.transport import Transport
     from autopilot.mission import load_mission
+    from autopilot.yamlio import ConfigError
 
     err = sys.stderr
     out_dir = Path(args.log)
@@ -182,6 +183,13 @@ def main(args: argparse.Namespace) -> int:
         else "ideal sensors, ground truth"
     )
     mission_path = repo_config_dir() / "missions" / "step.yaml"
+    try:  # everything that can be wrong offline, before anything starts
+        quad = load_quad_config()
+        mission = load_mission(mission_path)
+        cascade = make_controller(args.controller, offboard_quad_config(quad))
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"autopilot demo: {exc}", file=err)
+        return int(ExitCode.USAGE)
     daemon_port, hil_port, offboard_port = free_udp_ports(3)
     cmd = sitl_command(daemon_port, hil_port, offboard_port, args.realistic)
     print(
@@ -239,9 +247,6 @@ def main(args: argparse.Namespace) -> int:
     watcher = threading.Thread(target=watch_sitl, daemon=True)
     watcher.start()
     try:
-        quad = load_quad_config()
-        mission = load_mission(mission_path)
-        cascade = make_controller(args.controller, offboard_quad_config(quad))
         cfg = DaemonConfig(url=f"udpin:127.0.0.1:{daemon_port}", status_interval_s=1.0)
         link = Transport(cfg.url, cfg.own_sysid, 191, tlog_path=out_dir / "flight.tlog")
         daemon = Daemon(cfg, quad, mission, cascade.position, link, args.controller, out_dir, err)

@@ -153,7 +153,9 @@ def main(args: argparse.Namespace) -> int:
     finally:
         link.close()
     if args.json:
-        print(json.dumps(_clean(result.summary)))
+        from autopilot.flightlog import json_clean
+
+        print(json.dumps(json_clean(result.summary)))
     return int(result.code)
 
 
@@ -168,16 +170,6 @@ def _set_realtime(priority: int, err) -> bool:
         return False
     print(f"autopilot fly: running under SCHED_FIFO priority {priority}", file=err)
     return True
-
-
-def _clean(o):
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    return o
 
 
 def _dry_run(args, cfg, quad, mission, cascade, name) -> int:

@@ -22,7 +22,10 @@ of ``docs/beyond-thesis.md`` runs from code (``python benchmarks/sweep.py ablati
     Smooth references and their derivatives instead of the filtered derivative.
     (a) The position set-point goes through :class:`PositionReferenceModel`: a jump is
     turned into a 7th-order (jerk-continuous) plan whose peak acceleration is
-    ``ref_acc_*``, so x_d, x_d', x_d'' are exact and feasible; (b) phi_d, theta_d get their
+    ``ref_acc_*``, so x_d, x_d', x_d'' are exact and feasible; so is a velocity jump (the
+    corners of a path): the plan is stretched until its actual peak acceleration, from
+    whatever deviation, velocity, acceleration and jerk it starts, is within
+    ``ref_acc_*``; (b) phi_d, theta_d get their
     derivatives from the 2nd-order reference filter of
     :mod:`autopilot.control.reference_filter` (``att_ref_omega``), the angles themselves
     passing unfiltered when ``att_raw_angles`` = 1 (no lag). Off: the raw reference and
@@ -40,9 +43,12 @@ of ``docs/beyond-thesis.md`` runs from code (``python benchmarks/sweep.py ablati
     reference is left to the sliding law instead of being stored in sigma and unwound
     afterwards; an offset that persists, a constant wind, is integrated after the hold,
     so the band cannot lock the integral out; ``int_band_m`` = 0: no band),
-    and when the tilt limit cuts the horizontal demand U1 is recomputed to keep the
-    vertical one (altitude first). Off: sigma integrates freely and U1 is eq. 3.16 of the
-    unlimited demand.
+    and the thrust vector is limited altitude first: o_z + g >= ``vert_acc_min_g`` g (near
+    free fall eq. 3.19 turns a small horizontal demand into a full-tilt swing), then the
+    horizontal demand is scaled, direction kept, into the cone
+    |o_h| <= (o_z + g) tan(tilt_max), so U1 of eq. 3.16 keeps the vertical demand and the
+    true tilt stays within ``tilt_max_deg``. Off: sigma integrates freely, U1 is eq. 3.16
+    of the unlimited demand and phi_d, theta_d are clipped one by one (eq. 3.19).
 ``use_lag_comp`` (boundary-layer attitude loop only)
     The rotors follow their command with the motor time constant T_m (config
     ``airframe.motor.time_constant_s``), which leaves the attitude loop little phase
@@ -51,7 +57,8 @@ of ``docs/beyond-thesis.md`` runs from code (``python benchmarks/sweep.py ablati
     gain is T_m / dt (76 at 1 kHz): with an estimated (noisy) state set ``lag_filter_s``
     = T_f > 0, which makes it the lead-lag (1 + T_m s) / (1 + T_f s), gain T_m / T_f.
 
-Tilt limit: ``tilt_max_deg`` (default 40 deg, not the thesis's 12 deg: the 12 deg of
+Tilt limit: ``tilt_max_deg`` (default 40 deg, a cone on the true tilt with the
+anti-windup on; not the thesis's 12 deg: the 12 deg of
 section 5.2 guards the Euler singularity at 90 deg, and 12 deg cannot even hold a 3 N
 wind, g tan 12 deg = 2.1 m/s^2 < 3 N / 1.02 kg; PX4's default MPC_TILTMAX_AIR is 45 deg).
 Frames ENU/FLU; plain floats only (no numpy in the update).
@@ -109,7 +116,9 @@ class SmcNnPlusGains:
     2nd-order attitude-reference frequency. ``tilt_max_deg`` [deg]. ``lag_filter_s`` [s]
     pole of the lag compensation (0 = pure lead), ``int_band_m`` [m] conditional-
     integration band (0 = none; part of the anti-windup), ``int_hold_s`` [s] how long an
-    error beyond the band pauses the integral. Flags: see module doc.
+    error beyond the band pauses the integral, ``vert_acc_min_g`` [-] floor on the
+    vertical specific force o_z + g as a fraction of g (with the anti-windup).
+    Flags: see module doc.
     """
 
     alpha_xy: float = _f(4.0, _POS)
@@ -142,6 +151,7 @@ class SmcNnPlusGains:
     int_band_m: float = _f(0.05, _NONNEG)
     int_hold_s: float = _f(1.5, _NONNEG)
     tilt_max_deg: float = _f(40.0, {"gt": 0.0, "lt": 80.0})
+    vert_acc_min_g: float = _f(0.5, {"gt": 0.0, "le": 1.0})
     use_integral: float = _f(1.0, _FLAG)
     use_beta_nn: float = _f(1.0, _FLAG)
     use_alpha_nn: float = _f(1.0, _FLAG)
@@ -194,6 +204,59 @@ _SEPTIC_INV = tuple(
 )
 #: Peak |acceleration| of the rest-to-rest septic over distance D in time T: 7.513 D / T^2.
 _SEPTIC_PEAK = 7.5132
+#: Peak |acceleration| of the septic from (d = 0, d' = v) to rest in time T: 5.04 |v| / T.
+_SEPTIC_PEAK_V = 5.0416
+
+
+def _septic(d0: float, v0: float, a0: float, j0: float, T: float) -> list[float]:
+    """Coefficients c_0..c_7 of the septic from (d0, v0, a0, j0) to rest at 0 at tau = T."""
+    c = [d0, v0, 0.5 * a0, j0 / 6.0]
+    r = (
+        -(c[0] + T * (c[1] + T * (c[2] + T * c[3]))),
+        -(c[1] + T * (2.0 * c[2] + T * 3.0 * c[3])) * T,
+        -(2.0 * c[2] + 6.0 * c[3] * T) * T * T,
+        -6.0 * c[3] * T * T * T,
+    )
+    tk = T**4
+    for k in range(4):
+        row = _SEPTIC_INV[k]
+        c.append((row[0] * r[0] + row[1] * r[1] + row[2] * r[2] + row[3] * r[3]) / tk)
+        tk *= T
+    return c
+
+
+def _septic_acc_grid(n: int = 97) -> tuple[tuple[float, float, float, float], ...]:
+    """d''(u) of the unit septics (T = 1) from d0, v0, a0, j0 = 1 at u = k / (n - 1).
+
+    The plan is linear in its initial state and scales with T: its acceleration at
+    tau = u T is d0 A_d(u) / T^2 + v0 A_v(u) / T + a0 A_a(u) + j0 T A_j(u).
+    """
+    basis = [_septic(*(1.0 if i == j else 0.0 for i in range(4)), 1.0) for j in range(4)]
+    rows = []
+    for k in range(n):
+        u = k / (n - 1)
+        rows.append(
+            tuple(sum(m * (m - 1) * c[m] * u ** (m - 2) for m in range(2, 8)) for c in basis)
+        )
+    return tuple(rows)
+
+
+_SEPTIC_ACC = _septic_acc_grid()
+
+
+def septic_peak_acc(d0: float, v0: float, a0: float, j0: float, T: float) -> float:
+    """Peak |d''| [m/s^2] of the septic from (d0, v0, a0, j0) to rest in ``T`` [s] (sampled)."""
+    kd = d0 / (T * T)
+    kv = v0 / T
+    kj = j0 * T
+    peak = 0.0
+    for ad, av, aa, aj in _SEPTIC_ACC:
+        x = kd * ad + kv * av + a0 * aa + kj * aj
+        if x < 0.0:
+            x = -x
+        if x > peak:
+            peak = x
+    return peak
 
 
 class PositionReferenceModel:
@@ -202,9 +265,11 @@ class PositionReferenceModel:
     The output is p_r + d (and v_r + d', a_r + d''). Whatever the raw reference does that
     its own derivatives did not predict (a set-point jump, a velocity jump at a corner)
     is moved into the deviation d, and a 7th-order polynomial plan then takes d and its
-    first three derivatives to zero in time T, chosen so that the plan's peak acceleration
-    is ``acc_max``: T = sqrt(7.51 |d| / acc_max) for a jump from rest (and no less than
-    ``t_min_s`` or 2 |d'| / acc_max). Jerk is continuous, so the attitude reference (which
+    first three derivatives to zero in time T, the shortest (on a 5 % grid) whose actual
+    peak acceleration is at most ``acc_max``: T = sqrt(7.51 |d| / acc_max) for a jump
+    from rest, 5.04 |d'| / acc_max for a velocity jump, longer when a jump interrupts a
+    running plan (and never less than ``t_min_s``). Jerk is continuous, so the attitude
+    reference (which
     follows the acceleration) has a continuous rate and the torques get no impulse. A step
     of D thus becomes a motion without overshoot that arrives exactly after T (1 m at
     3 m/s^2: 1.58 s); a smooth, consistent reference (p_r' = v_r, v_r' = a_r) passes
@@ -253,23 +318,41 @@ class PositionReferenceModel:
         return (d, v, a, j)
 
     def _plan(self, d0: float, v0: float, a0: float, j0: float) -> None:
-        """Septic from (d0, v0, a0, j0) to rest at 0; duration from the peak acceleration."""
+        """Septic from (d0, v0, a0, j0) to rest at 0, the shortest whose peak |d''| <= acc_max.
+
+        Start from the rest-to-rest and velocity-only bounds and stretch the plan (x 1.05)
+        until its actual peak acceleration, which mixes all four initial terms, is within
+        ``acc_max`` (or no longer falls: an initial |a0| > acc_max cannot be undone).
+        """
         am = self.acc_max
-        T = max(self.t_min, math.sqrt(_SEPTIC_PEAK * abs(d0) / am), 2.0 * abs(v0) / am)
-        c = [d0, v0, 0.5 * a0, j0 / 6.0]
-        r = (
-            -(c[0] + T * (c[1] + T * (c[2] + T * c[3]))),
-            -(c[1] + T * (2.0 * c[2] + T * 3.0 * c[3])) * T,
-            -(2.0 * c[2] + 6.0 * c[3] * T) * T * T,
-            -6.0 * c[3] * T * T * T,
+        T = T0 = max(
+            self.t_min,
+            math.sqrt(_SEPTIC_PEAK * abs(d0) / am),
+            _SEPTIC_PEAK_V * abs(v0) / am,
         )
-        tk = T**4
-        for k in range(4):
-            row = _SEPTIC_INV[k]
-            c.append((row[0] * r[0] + row[1] * r[1] + row[2] * r[2] + row[3] * r[3]) / tk)
-            tk *= T
-        self.c = tuple(c)
-        self.T = T
+        best_t, best = T, septic_peak_acc(d0, v0, a0, j0, T)
+        # the plan starts at d'' = a0: its peak is never below |a0|
+        lim = 1.001 * (am if am > abs(a0) else abs(a0))
+        stall = 0
+        for _ in range(80):  # at most 1.05^80 = 50 x the first guess; replans only
+            if best <= lim or stall >= 5:
+                break
+            T *= 1.05
+            peak = septic_peak_acc(d0, v0, a0, j0, T)
+            if peak < 0.999 * best:
+                best_t, best, stall = T, peak, 0
+            else:  # no longer falling (the j0 T term grows with T)
+                stall += 1
+        if best_t == T0:
+            # the first guess bounds each term alone; mixed terms may partly cancel: shorten
+            # while the plan stays within the limit
+            for _ in range(40):
+                T = best_t * 0.95
+                if T < self.t_min or septic_peak_acc(d0, v0, a0, j0, T) > lim:
+                    break
+                best_t = T
+        self.c = tuple(_septic(d0, v0, a0, j0, best_t))
+        self.T = best_t
         self.tau = 0.0
 
     def update(
@@ -429,6 +512,8 @@ class SmcNnPlusPosition:
         self.thrust_min_n = config.limits.thrust_min_frac * af.max_thrust_n
         self.thrust_max_n = config.limits.thrust_max_frac * af.max_thrust_n
         self.tilt_max_rad = math.radians(gains.tilt_max_deg)
+        self.tan_tilt = math.tan(self.tilt_max_rad)
+        self.oz_min = gains.vert_acc_min_g * self.g_m_s2  # floor on o_z + g [m/s^2]
         g = gains
         self.alpha0 = (g.alpha_xy, g.alpha_xy, g.alpha_z)
         self.beta0 = (g.beta_xy, g.beta_xy, g.beta_z)
@@ -541,34 +626,47 @@ class SmcNnPlusPosition:
         antiwindup = self.antiwindup
         psi_d = reference.yaw_rad
         gm = self.g_m_s2
+        tilt_cut = False
+        vert_cut = False
+        if antiwindup:
+            # thrust-vector limits, altitude first: the vertical specific force o_z + g is
+            # kept >= vert_acc_min_g g (near free fall the tilt of eq. 3.19,
+            # atan(o_h / (o_z + g)), turns a small horizontal demand into a full-tilt
+            # swing), and the horizontal demand is scaled, keeping its direction, into
+            # the cone |o_h| <= (o_z + g) tan(tilt_max): the true tilt stays within
+            # tilt_max (a per-angle clip lets it reach 54 deg at 40 / 40 deg).
+            oz_min = self.oz_min
+            if o_z + gm < oz_min:
+                o_z = oz_min - gm
+                vert_cut = True
+            h2 = o_x * o_x + o_y * o_y
+            hmax = (o_z + gm) * self.tan_tilt
+            if h2 > hmax * hmax:
+                k = hmax / math.sqrt(h2)
+                o_xc, o_yc = o_x * k, o_y * k
+                tilt_cut = True
+            else:
+                o_xc, o_yc = o_x, o_y
+        else:
+            o_xc, o_yc = o_x, o_y
         u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(  # eq. 3.16, 3.19
             self.mass_kg,
             gm,
-            o_x,
-            o_y,
+            o_xc,
+            o_yc,
             o_z,
             psi_d,
             self.tilt_max_rad,
             self.thrust_min_n,
             self.thrust_max_n,
         )
-        tilt_cut = phi_d != phi_raw or theta_d != theta_raw
-        if antiwindup and tilt_cut:
-            # tilt limit active: keep the vertical demand (altitude first), eq. 3.18 row 3
-            oz_g = o_z + gm
-            if oz_g < 0.1 * gm:
-                oz_g = 0.1 * gm
-            u1 = _clip(
-                self.mass_kg * oz_g / (math.cos(phi_d) * math.cos(theta_d)),
-                self.thrust_min_n,
-                self.thrust_max_n,
-            )
+        tilt_cut = tilt_cut or phi_d != phi_raw or theta_d != theta_raw
         # per axis, the sign of the demand the tilt / thrust limits cut off (anti-windup)
         ax.sat = (1 if o_x > 0.0 else -1) if tilt_cut else 0
         ay.sat = (1 if o_y > 0.0 else -1) if tilt_cut else 0
         if u1 >= self.thrust_max_n:
             az.sat = 1
-        elif u1 <= self.thrust_min_n or o_z + gm <= 0.1 * gm:
+        elif u1 <= self.thrust_min_n or vert_cut or o_z + gm <= 0.1 * gm:
             az.sat = -1
         else:
             az.sat = 0

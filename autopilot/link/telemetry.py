@@ -78,8 +78,7 @@ class TelemetryState:
         self.pos_arrival_s = -math.inf
         self.att_arrival_s = -math.inf
         self.events: list[str] = []
-        self._pos_rejects = 0
-        self._att_rejects = 0
+        self._rejects = {"position": 0, "attitude": 0}  # consecutive rejections per kind
         self._reset_counter: int | None = None
         self.rejected = 0
         self.odom_t_s = -math.inf  # time of the last ODOMETRY (a complete frame by itself)
@@ -98,16 +97,9 @@ class TelemetryState:
                 reason = f"position jump {_dist(s.pos_ned_m, prev.pos_ned_m):.2f} m in {dt:.3f} s"
             elif _dist(s.vel_ned_m_s, prev.vel_ned_m_s) > g.max_acc_m_s2 * dt + g.vel_margin_m_s:
                 reason = f"velocity jump {_dist(s.vel_ned_m_s, prev.vel_ned_m_s):.2f} m/s"
-            if reason:
-                if dt <= 0.0 and dt > -1.0:
-                    return False  # duplicate / reordered datagram: drop quietly
-                self._pos_rejects += 1
-                self.rejected += 1
-                if self._pos_rejects < g.reanchor_after:
-                    self.events.append("rejected: " + reason)
-                    return False
-                self.events.append(f"re-anchored position after {self._pos_rejects} rejections")
-        self._pos_rejects = 0
+            if reason and self._drop("position", reason, dt):
+                return False
+        self._rejects["position"] = 0
         self.pos = s
         self.pos_arrival_s = now_s
         return True
@@ -125,19 +117,24 @@ class TelemetryState:
                 ang = _quat_angle(s.q_frd_to_ned, prev.q_frd_to_ned)
                 if ang > g.max_rate_rad_s * dt + g.att_margin_rad:
                     reason = f"attitude jump {math.degrees(ang):.1f} deg in {dt:.3f} s"
-            if reason:
-                if dt <= 0.0 and dt > -1.0:
-                    return False
-                self._att_rejects += 1
-                self.rejected += 1
-                if self._att_rejects < g.reanchor_after:
-                    self.events.append("rejected: " + reason)
-                    return False
-                self.events.append(f"re-anchored attitude after {self._att_rejects} rejections")
-        self._att_rejects = 0
+            if reason and self._drop("attitude", reason, dt):
+                return False
+        self._rejects["attitude"] = 0
         self.att = s
         self.att_arrival_s = now_s
         return True
+
+    def _drop(self, kind: str, reason: str, dt: float) -> bool:
+        """A sample of ``kind`` failed a gate: True to drop it, False to re-anchor on it."""
+        if -1.0 < dt <= 0.0:
+            return True  # duplicate / reordered datagram: drop quietly
+        self._rejects[kind] += 1
+        self.rejected += 1
+        if self._rejects[kind] < self.gates.reanchor_after:
+            self.events.append("rejected: " + reason)
+            return True
+        self.events.append(f"re-anchored {kind} after {self._rejects[kind]} rejections")
+        return False
 
     def on_odometry(self, s: Odometry, now_s: float) -> bool:
         """Offer an ODOMETRY sample (pose + twist); an estimator reset re-anchors the gates."""

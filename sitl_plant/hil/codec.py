@@ -7,7 +7,9 @@ The plant side of PX4's simulator interface (``docs/hil.md``):
 * in: HIL_ACTUATOR_CONTROLS (#93), HEARTBEAT, COMMAND_LONG SET_MESSAGE_INTERVAL (511).
 
 No sockets, no clock, no logging: pymavlink's ``MAVLink(None)`` packs and parses bytes
-only. Counters of bad input are returned to the caller (the runner logs them).
+only (HIL_SENSOR and HIL_ACTUATOR_CONTROLS are packed with ``struct`` into the same
+bytes, and datagrams of whole MAVLink 2 frames go straight to pymavlink's ``decode``).
+Counters of bad input are returned to the caller (the runner logs them).
 
 Units on the wire (MAVLink common.xml): accel m/s^2 (specific force, body FRD), gyro
 rad/s FRD, mag gauss FRD, pressure hPa, temperature degC; HIL_GPS lat/lon degE7, alt mm
@@ -45,11 +47,12 @@ FLAG_LOCKSTEP = 1
 N_MOTORS = 4
 G0_M_S2 = 9.80665  # standard gravity, for mG
 
-# HIL_SENSOR packed directly (it goes out 250 times a second): the payload layout and
-# CRC_EXTRA of pymavlink's dialect, framed as MAVLink 2 (byte-identical to pymavlink's
-# ``pack``, which tests/test_hil_codec.py checks).
-_HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
-_HIL_SENSOR_PAYLOAD = _HIL_SENSOR.unpacker  # struct "<QfffffffffffffIB"
+# The two messages of every lockstep cycle, HIL_SENSOR and HIL_ACTUATOR_CONTROLS, are
+# packed directly (250 times a second each): the payload layout and CRC_EXTRA of
+# pymavlink's dialect, framed as MAVLink 2 by :meth:`HilEncoder._frame` (byte-identical
+# to pymavlink's ``pack``, which tests/test_hil_codec.py checks).
+_HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message  # payload "<QfffffffffffffIB"
+_HIL_ACTUATOR_CONTROLS = mavlink2.MAVLink_hil_actuator_controls_message  # "<QQ16fB"
 _V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
 _CRC = struct.Struct("<H")
 
@@ -155,20 +158,24 @@ class HilEncoder:
     def hil_sensor(self, time_usec: int, s: SensorSample, sensor_id: int = 0) -> bytes:
         """HIL_SENSOR: body FRD, m/s^2, rad/s, gauss, hPa, m, degC (id 0 = primary)."""
         a, g, m = s.accel_frd_m_s2, s.gyro_frd_rad_s, s.mag_frd_gauss
-        payload = _HIL_SENSOR_PAYLOAD.pack(
+        payload = _HIL_SENSOR.unpacker.pack(
             time_usec, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
             s.abs_pressure_hpa, 0.0, s.pressure_alt_m, s.temperature_c,
             s.fields_updated, sensor_id,
         )  # fmt: skip
+        return self._frame(_HIL_SENSOR, payload)
+
+    def _frame(self, cls: type[mavlink2.MAVLink_message], payload: bytes) -> bytes:
+        """Unsigned MAVLink 2 frame of message class ``cls`` around its packed payload."""
         payload = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 trims trailing zeros
         mav = self._mav
         frame = _V2_HEADER.pack(
             mavlink2.PROTOCOL_MARKER_V2, len(payload), 0, 0, mav.seq,
-            mav.srcSystem, mav.srcComponent, _HIL_SENSOR.id & 0xFFFF, _HIL_SENSOR.id >> 16,
+            mav.srcSystem, mav.srcComponent, cls.id & 0xFFFF, cls.id >> 16,
         ) + payload  # fmt: skip
         mav.seq = (mav.seq + 1) % 256
         crc = mavlink2.x25crc(frame[1:])
-        crc.accumulate(bytes((_HIL_SENSOR.crc_extra,)))
+        crc.accumulate(bytes((cls.crc_extra,)))
         return frame + _CRC.pack(crc.crc)
 
     def hil_gps(self, time_usec: int, fix: GpsSample) -> bytes:
@@ -249,10 +256,10 @@ class HilEncoder:
         c = [float(v) for v in controls][:16]
         c += [0.0] * (16 - len(c))
         mode = (MODE_FLAG_ARMED | 1) if armed else 1
-        msg = self._mav.hil_actuator_controls_encode(
-            time_usec, c, mode, FLAG_LOCKSTEP if lockstep else 0
+        payload = _HIL_ACTUATOR_CONTROLS.unpacker.pack(
+            time_usec, FLAG_LOCKSTEP if lockstep else 0, *c, mode
         )
-        return self._pack(msg)
+        return self._frame(_HIL_ACTUATOR_CONTROLS, payload)
 
     def set_message_interval(
         self, message_id: int, interval_us: int, target_system: int = 1, target_component: int = 0
@@ -312,6 +319,17 @@ class HilDecoder:
 
     def datagram(self, data: bytes) -> DecodeResult:
         """Feed one UDP datagram; a truncated trailing frame counts as one bad frame."""
+        frames = _split_v2(data)
+        if frames is not None:  # the usual case: pymavlink's decode per frame (CRC checked)
+            good: list[mavlink2.MAVLink_message] = []
+            for f in frames:
+                try:
+                    msg = self._mav.decode(f)
+                except mavlink2.MAVError:
+                    continue
+                if not isinstance(msg, mavlink2.MAVLink_bad_data | mavlink2.MAVLink_unknown):
+                    good.append(msg)
+            return DecodeResult(good, len(frames) - len(good))
         res = self.stream(data)
         if self._mav.buf_len() > 0:
             self._reset()
@@ -322,6 +340,22 @@ class HilDecoder:
         self._mav.buf = bytearray()
         self._mav.buf_index = 0
         self._mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+
+
+def _split_v2(data: bytes) -> list[bytearray] | None:
+    """The frames of a datagram made only of whole, unsigned MAVLink 2 frames; None for
+    anything else (MAVLink 1, signed, garbage, truncated: left to pymavlink's parser)."""
+    frames = []
+    i, n = 0, len(data)
+    while i < n:
+        if n - i < 12 or data[i] != mavlink2.PROTOCOL_MARKER_V2 or data[i + 2] != 0:
+            return None
+        j = i + 12 + data[i + 1]
+        if j > n:
+            return None
+        frames.append(bytearray(data[i:j]))
+        i = j
+    return frames or None
 
 
 def decode_actuator_controls(msg: mavlink2.MAVLink_message) -> DecodedActuators:

@@ -232,6 +232,7 @@ class HilPlant:
         self._pace_wall0: float | None = None
         self._pace_sim0 = 0
         self._pace_speed = 0.0
+        self._substeps = config.substeps
 
     # ================================================================= the loop
     def run(self, stop: threading.Event | None = None) -> int:
@@ -418,7 +419,7 @@ class HilPlant:
             self.state = replace(self.state, t_s=self.time_usec * 1e-6)
         else:  # state.t_s follows the substeps (equal to time_usec up to float rounding)
             s = self.state
-            for _ in range(self.cfg.substeps):
+            for _ in range(self._substeps):
                 s = step(self.params, s, cmd, self.cfg.physics_dt_s)
             self.state = s
             self.stats.physics_periods += 1

@@ -89,6 +89,8 @@ MISSION_MSG_IDS = frozenset(
     }
 )
 G0 = 9.80665
+#: ``sitl-plant run`` passes its ``--set`` airframe overrides as ``args.set`` (see build_vehicle)
+READS_CONFIG_OVERRIDES = True
 #: Default local-frame origin (lat_deg, lon_deg, alt_m AMSL): the plant's default home
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
@@ -1072,9 +1074,8 @@ def build_vehicle(args: argparse.Namespace) -> VirtualPixhawk:
     """The :class:`VirtualPixhawk` described by parsed ``args`` (no sockets)."""
     from sitl_plant.vehicle.signing import load_key, signing_timestamp
 
-    quad = (
-        load_quad_config(args.airframe) if getattr(args, "airframe", None) else load_quad_config()
-    )
+    # the plant's --set overrides (``sitl-plant run`` passes them as ``args.set``)
+    quad = load_quad_config(getattr(args, "airframe", None), getattr(args, "set", None) or None)
     params = ParamStore(default_param_defs(quad.airframe.hover_throttle))
     pf = getattr(args, "params_file", None)
     if pf is not None and Path(pf).exists():
