@@ -87,7 +87,7 @@ def fly(
     quad = load_quad_config(CONFIG / "quad_thesis.yaml")
     mission = load_mission_text(mission_text, "test.yaml")
     port = free_udp_port()
-    ho = replace(HandoverConfig(), heartbeat_timeout_s=2.0, **(handover or {}))
+    ho = replace(HandoverConfig(), **{"heartbeat_timeout_s": 2.0, **(handover or {})})
     dcfg = replace(
         DaemonConfig(url=f"udpin:127.0.0.1:{port}", status_interval_s=5.0),
         handover=ho,
@@ -357,3 +357,26 @@ def test_cli_no_vehicle_exits_3_with_json_summary():
     assert r.returncode == ExitCode.NO_VEHICLE
     assert json.loads(r.stdout)["exit_name"] == "NO_VEHICLE"
     assert "no vehicle heartbeat" in r.stderr
+
+
+def test_signing_key_file_formats(tmp_path):
+    """--signing-key FILE: 32 raw bytes, 64 hex digits, or a passphrase (SHA-256, as MAVProxy)."""
+    import hashlib
+
+    from autopilot.link.transport import load_signing_key
+
+    key = bytes(range(32))
+    (tmp_path / "raw").write_bytes(key)
+    (tmp_path / "hex").write_text(key.hex() + "\n")
+    (tmp_path / "pass").write_text("correct horse\n")
+    (tmp_path / "empty").write_text("  \n")
+    assert load_signing_key(tmp_path / "raw") == key
+    assert load_signing_key(tmp_path / "hex") == key
+    assert load_signing_key(tmp_path / "pass") == hashlib.sha256(b"correct horse").digest()
+    with pytest.raises(ValueError, match="empty"):
+        load_signing_key(tmp_path / "empty")
+
+
+def test_cli_unreadable_signing_key_is_a_usage_error(tmp_path):
+    r = _cli("config/missions/step.yaml", "--signing-key", str(tmp_path / "missing.key"))
+    assert r.returncode == ExitCode.USAGE and "signing key" in r.stderr and r.stdout == ""

@@ -350,7 +350,9 @@ def test_vehicle_clock_going_back_aborts():
         assert wait_until(lambda: in_mission(d) and v.altitude_m > 1.0, 15.0)
         v.t = 1.0  # the vehicle "reboots" its clock in flight (mission began near t = 4 s)
 
-    res, vlog, v = fly(mission_text=HOVER_MISSION, during=during)
+    res, vlog, v = fly(
+        mission_text=HOVER_MISSION, during=during, vehicle={"lockstep": False, "speed": 2.0}
+    )
     assert res.code == ExitCode.FLIGHT_ABORTED, res.message
     assert "clock went back" in res.message
     assert v.mode in ("AUTO.LOITER", "AUTO.LAND")

@@ -272,3 +272,27 @@ def test_link_loss_through_a_proxy_hands_the_sitl_to_loiter_or_land():
         px4_custom_mode("AUTO.LOITER"),
         px4_custom_mode("AUTO.LAND"),
     )
+
+
+def test_autopilot_plot_makes_the_thesis_figures_from_the_flight_log(flight, tmp_path):
+    """`autopilot plot LOG_DIR` on the e2e flight's log; a directory without a log: exit 2."""
+    out = tmp_path / "figs"
+    r = subprocess.run(
+        [sys.executable, "-m", "autopilot.cli", "plot", str(flight["log"]), "--out", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    names = {Path(line).name for line in r.stdout.split()}
+    assert {"position.png", "attitude.png", "thrust.png", "alpha.png", "surfaces.png"} <= names
+    assert all((out / n).stat().st_size > 10_000 for n in names)
+    r = subprocess.run(
+        [sys.executable, "-m", "autopilot.cli", "plot", str(tmp_path / "empty")],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "flight.npz not found" in r.stderr and r.stdout == ""

@@ -276,14 +276,14 @@ def test_non_finite_state_is_invalid_and_does_not_poison_the_state(quad_config):
 # ----------------------------------------------------------------------------- closed loop
 @pytest.fixture(scope="module")
 def runs():
-    """Every run the pins need, once (about 10 s in all)."""
+    """Every run the pins need, once (about 12 s in all)."""
     from autopilot.config import load_quad_config
     from sitl_plant.scenario import load_scenario
     from sitl_plant.simulate import simulate
 
     cfg = load_quad_config()
     out = {}
-    for sc in ("step", "step-mass120", "step-wind", "step-gust"):
+    for sc in ("step", "step-mass120", "step-wind", "step-gust", "track"):
         out[("smc-nn-plus", sc)] = simulate(load_scenario(sc), cfg, "smc-nn-plus")
     for name in ("smc-nn", "se3", "smc", "pid"):
         out[(name, "step-gust")] = simulate(load_scenario("step-gust"), cfg, name)
@@ -360,3 +360,24 @@ def test_plus_has_the_best_gust_recovery(runs):
         assert plus.iae_m_s < other.iae_m_s, name
         # back in the +-0.02 m band sooner than every other controller (se3: 2.02 s)
         assert other.recover_s is None or plus.recover_s < other.recover_s, name
+
+
+#: RMS tracking error [m] per axis of smc-nn-plus on ``track`` (trajectory command 2), the
+#: tuned figure + 10 % (docs/beyond-thesis.md: 0.0597 / 0.2880 / 0.0124 m).
+TRACK_RMS_MAX = {"x": 0.066, "y": 0.317, "z": 0.0137}
+
+
+@pytest.mark.slow
+def test_plus_tracks_the_zigzag_path_without_diverging(runs, quad_config):
+    # the path's corners are velocity jumps: the plus diverged here (t = 7.27 s) when its
+    # reference plans ignored the acceleration limit after a velocity jump
+    from autopilot.metrics import tilt_deg
+
+    res = runs[("smc-nn-plus", "track")]
+    assert res.status == "ok", res.message
+    gains = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
+    # the cone: the true tilt (not only |phi|, |theta|) stays within tilt_max (36.3 deg)
+    assert tilt_deg(res.log.euler_rad).max() <= gains.tilt_max_deg
+    for axis, hi in TRACK_RMS_MAX.items():
+        assert res.metrics.axes[axis].rms_m <= hi, axis
+    assert res.metrics.axes["x"].sse_m <= 0.005  # back on the final point of the path

@@ -220,8 +220,9 @@ def main(args: argparse.Namespace) -> int:
     )
     sim_thread.start()
     print(
-        f"[demo] 3/3 autopilot fly {mission_path.relative_to(mission_path.parents[2])} "
-        f"--controller {args.controller} --connect udpin:127.0.0.1:{daemon_port}",
+        f"[demo] 3/3 flying it with the offboard daemon, as `autopilot fly "
+        f"{mission_path.relative_to(mission_path.parents[2])} --controller {args.controller} "
+        f"--connect udpin:127.0.0.1:{daemon_port}`",
         file=err,
     )
     t0 = time.monotonic()

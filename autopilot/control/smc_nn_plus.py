@@ -168,10 +168,6 @@ class SmcNnPlusGains:
             raise ValueError("extra_gains.smc_nn_plus.adapt_min/adapt_max: need min <= 1 <= max")
 
 
-def _clip(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else (hi if x > hi else x)
-
-
 def _solve4(m: list[list[float]], r: list[float]) -> list[float]:
     """Gauss-Jordan solve of a 4x4 system (import-time helper, plain floats)."""
     a = [row[:] + [r[i]] for i, row in enumerate(m)]
@@ -322,7 +318,9 @@ class PositionReferenceModel:
 
         Start from the rest-to-rest and velocity-only bounds and stretch the plan (x 1.05)
         until its actual peak acceleration, which mixes all four initial terms, is within
-        ``acc_max`` (or no longer falls: an initial |a0| > acc_max cannot be undone).
+        ``acc_max`` (or no longer falls: an initial |a0| > acc_max cannot be undone); if
+        the first guess is already within it, shorten (x 0.95) while it stays so. A step
+        from rest keeps T = sqrt(7.51 |d0| / acc_max) exactly.
         """
         am = self.acc_max
         T = T0 = max(
