@@ -189,3 +189,19 @@ def test_plant_config_overrides_reach_the_vehicle():
     with pytest.raises(ValueError, match="no_such_key"):
         runner.build_vehicle(bad)
     assert runner.run_vehicle(bad, None) == 2
+
+
+def test_do_change_speed_command_sets_the_mission_speed_or_is_denied():
+    vp = make_vehicle(ground_truth=True)
+    gcs = Gcs(vp)
+    rest_feed(vp, 4000, 10)
+    cmd = M.MAV_CMD_DO_CHANGE_SPEED
+    assert gcs.command(cmd, 1, 2.5, -1).result == md.ACCEPTED
+    assert vp.navigator.speed_xy_m_s == 2.5
+    assert gcs.command(cmd, 2, 1.0, -1).result == md.ACCEPTED
+    assert vp.navigator.speed_up_m_s == 1.0
+    assert gcs.command(cmd, 1, -1, -1).result == md.ACCEPTED  # back to the default
+    assert vp.navigator.speed_xy_m_s is None
+    assert gcs.command(cmd, 1, math.nan, -1).result == md.DENIED
+    assert gcs.command(cmd, 7, 2.0, -1).result == md.DENIED
+    assert vp.navigator.speed_xy_m_s is None and vp.navigator.speed_up_m_s == 1.0

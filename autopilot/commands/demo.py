@@ -21,19 +21,7 @@ import threading
 import time
 from pathlib import Path
 
-#: Thesis Table 4.3 (step to (1, 1, 3) m, tolerance 0.02 m).
-TABLE_4_3 = {
-    "smc-nn": {
-        "reach_s": (4.750, 4.328, 3.240),
-        "overshoot_pct": (1.4, 2.1, 0.47),
-        "sse_m": (0.002, 0.002, 0.014),
-    },
-    "smc": {
-        "reach_s": (16.070, 23.367, 3.310),
-        "overshoot_pct": (0.0, 0.0, 0.47),
-        "sse_m": (0.002, 0.008, 0.014),
-    },
-}
+from autopilot.thesis import TABLE_4_3
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

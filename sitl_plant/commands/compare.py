@@ -15,10 +15,10 @@ import json
 import sys
 
 from autopilot.control.registry import controller_names
+from autopilot.thesis import TABLE_4_3
 from autopilot.yamlio import ConfigError
 from sitl_plant.commands.sim import (
     THESIS_SCENARIOS,
-    THESIS_TABLE_4_3,
     add_common_arguments,
     format_table,
     load_inputs,
@@ -84,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
         columns = [dict(metric_rows(r)) for r, _ in results.values()]
         thesis = {}
         if scenario.name in THESIS_SCENARIOS:
-            thesis = {f"thesis {k.upper()}": thesis_rows(k) for k in THESIS_TABLE_4_3}
+            thesis = {f"thesis {k.upper()}": thesis_rows(k) for k in TABLE_4_3}
             header += list(thesis)
         labels = [label for label, _ in metric_rows(next(iter(results.values()))[0])]
         rows = []

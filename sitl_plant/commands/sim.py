@@ -36,15 +36,11 @@ from autopilot.control.base import Cascade
 from autopilot.control.registry import controller_names, make_controller
 from autopilot.metrics import AXES, TORQUES
 from autopilot.mission.schema import gain_overrides
+from autopilot.thesis import TABLE_4_3
 from autopilot.yamlio import ConfigError
 from sitl_plant.scenario import Scenario, load_scenario
 from sitl_plant.simulate import SimResult, simulate
 
-#: Table 4.3 of the thesis: per controller and axis (reach/settling s, overshoot %, SSE m).
-THESIS_TABLE_4_3: dict[str, dict[str, tuple[float, float, float]]] = {
-    "smc-nn": {"x": (4.750, 1.4, 0.002), "y": (4.328, 2.1, 0.002), "z": (3.240, 0.47, 0.014)},
-    "smc": {"x": (16.070, 0.0, 0.002), "y": (23.367, 0.0, 0.008), "z": (3.310, 0.47, 0.014)},
-}
 #: Scenarios for which Table 4.3 applies.
 THESIS_SCENARIOS = ("step",)
 
@@ -158,15 +154,14 @@ def metric_rows(result: SimResult) -> list[tuple[str, str]]:
 
 def thesis_rows(controller: str) -> dict[str, str]:
     """Table 4.3 values by row label (empty if the thesis has no column for it)."""
-    t = THESIS_TABLE_4_3.get(controller)
+    t = TABLE_4_3.get(controller)
     if t is None:
         return {}
     out = {}
-    for ax in AXES:
-        reach, ov, sse = t[ax]
-        out[f"reach {ax} [s]"] = fmt(reach, 3)
-        out[f"overshoot {ax} [%]"] = fmt(ov, 2)
-        out[f"sse {ax} [m]"] = fmt(sse, 4)
+    for i, ax in enumerate(AXES):
+        out[f"reach {ax} [s]"] = fmt(t["reach_s"][i], 3)
+        out[f"overshoot {ax} [%]"] = fmt(t["overshoot_pct"][i], 2)
+        out[f"sse {ax} [m]"] = fmt(t["sse_m"][i], 4)
     return out
 
 

@@ -919,6 +919,12 @@ class VirtualPixhawk:
             mid = int(p[0])
             ln.pack(self._builder.mav.message_interval_encode(mid, ln.scheduler.interval_us(mid)))
             return md.ACCEPTED
+        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            # as the mission item: applies to the mission being flown (PX4 navigator)
+            if not all(math.isfinite(v) for v in p[:2]) or int(p[0]) not in (0, 1, 2, 3):
+                return md.DENIED
+            self.navigator.change_speed(NavItem(0, 2, cmd, p[0], p[1], p[2]))
+            return md.ACCEPTED
         if cmd == M.MAV_CMD_DO_SET_HOME:
             if p[0] == 1.0 and self.position_valid:
                 self._set_home()
