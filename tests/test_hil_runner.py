@@ -407,3 +407,18 @@ def test_set_message_interval_off_default_and_slow(quad_config, interval_us, lo,
     # (+ the one frame sent before the request arrived)
     assert lo <= ap.state_count - 1 <= hi
     assert ap.state_count == plant.stats.state_frames
+
+
+def test_cli_home_reaches_the_virtual_pixhawk_too():
+    # GIVEN `sitl-plant run` with a non-default home
+    import sitl_plant.vehicle.runner as vehicle
+    from autopilot.cli_dispatch import build_parser
+    from sitl_plant.cli import SUBCOMMANDS
+    from sitl_plant.commands.run import vehicle_namespace
+
+    args = build_parser("sitl-plant", "t", SUBCOMMANDS).parse_args(
+        ["run", "--home-lat", "10.5", "--home-lon", "20.25", "--home-alt", "100"]
+    )
+    # WHEN the vehicle's arguments are built THEN both sides share one home
+    vns = vehicle_namespace(args, vehicle, "thesis_plus")
+    assert (vns.home_lat, vns.home_lon, vns.home_alt) == (10.5, 20.25, 100.0)

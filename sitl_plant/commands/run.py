@@ -212,6 +212,10 @@ def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str) -> a
     vns = vp.parse_args(argv)
     for dest in getattr(args, _VEHICLE_DESTS_KEY, ()):
         setattr(vns, dest, getattr(args, dest))
+    # one home for both sides: the plant owns --home-*, so they are not copied above
+    for dest in ("home_lat", "home_lon", "home_alt"):
+        if hasattr(vns, dest):
+            setattr(vns, dest, getattr(args, dest))
     # one airframe for both sides unless the vehicle's is given on its own
     if args.config is not None and getattr(vns, "airframe", "absent") is None:
         vns.airframe = Path(args.config)
