@@ -8,15 +8,18 @@ Prints sim-seconds per wall-second (target >= 10x real time) for:
   every 10 ms of sim time, answers with SET_ATTITUDE_TARGET echoing the newest
   ``time_boot_ms`` (``--lockstep-offboard``: sim time never runs more than 10 ms ahead of
   the sender's answer).
-* ``udp``: ``sitl-plant run --speed 0 --lockstep-offboard`` in its own process (plant and
-  vehicle in two threads, HIL over loopback UDP) and the sender in this process on the
-  offboard UDP port, as a real deployment runs.
+* ``udp``: ``sitl-plant run --speed 0 --lockstep-offboard`` in its own process and the
+  sender in this process on the offboard UDP port, as a real deployment runs. With
+  ``--hil-link udp`` (default, PX4-style) plant and vehicle are two threads exchanging
+  HIL over loopback UDP; with ``--hil-link memory`` they run in one thread and exchange
+  the same encoded HIL bytes in memory (the offboard link is UDP either way).
 
 The sender flies a fixed script: stream, OFFBOARD, ARM, climb to 3 m with an altitude
 P-D law on LOCAL_POSITION_NED, hover.
 
     python benchmarks/bench_vehicle.py                     # both, 30 sim-seconds
     python benchmarks/bench_vehicle.py --mode memory --estimator --duration 60
+    python benchmarks/bench_vehicle.py --mode udp --hil-link memory
 """
 
 from __future__ import annotations
@@ -138,7 +141,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def run_udp(duration_s: float, estimator: bool, sensors: str) -> dict:
+def run_udp(duration_s: float, estimator: bool, sensors: str, hil_link: str = "udp") -> dict:
     quad = load_quad_config()
     hil, off_bind, off_remote = _free_port(), _free_port(), _free_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -148,7 +151,7 @@ def run_udp(duration_s: float, estimator: bool, sensors: str) -> dict:
         sys.executable, "-m", "sitl_plant.cli", "run", "--speed", "0", "--lockstep-offboard",
         "--hil-udp", f"127.0.0.1:{hil}", "--offboard-bind", f"127.0.0.1:{off_bind}",
         "--offboard-remote", f"127.0.0.1:{off_remote}", "--no-gcs", "--sensors", sensors,
-        "--log-level", "WARNING",
+        "--log-level", "WARNING", "--hil-link", hil_link,
     ] + ([] if estimator else ["--ground-truth"])  # fmt: skip
     proc = subprocess.Popen(cmd, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     sender = Sender(quad.airframe.hover_throttle)
@@ -192,17 +195,27 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0, help="sim seconds")
     ap.add_argument("--estimator", action="store_true", help="honest estimator, not truth")
     ap.add_argument("--sensors", default="default", help="sensor noise profile")
+    ap.add_argument(
+        "--hil-link",
+        choices=("udp", "memory"),
+        default="udp",
+        help="udp mode: sitl-plant run's HIL link (default udp, PX4-style)",
+    )
     args = ap.parse_args()
     modes = ("memory", "udp") if args.mode == "all" else (args.mode,)
     est = "estimator" if args.estimator else "ground truth"
     worst = None
     for mode in modes:
-        fn = run_memory if mode == "memory" else run_udp
-        r = fn(args.duration, args.estimator, args.sensors)
+        if mode == "memory":
+            r = run_memory(args.duration, args.estimator, args.sensors)
+            label = "memory"
+        else:
+            r = run_udp(args.duration, args.estimator, args.sensors, args.hil_link)
+            label = f"udp (--hil-link {args.hil_link})"
         x = r["x_realtime"]
         worst = x if worst is None else min(worst, x)
         print(
-            f"{mode:7s} {est:12s}: {r['sim_s']:.1f} sim-s in {r['wall_s']:.2f} wall-s = "
+            f"{label} {est}: {r['sim_s']:.1f} sim-s in {r['wall_s']:.2f} wall-s = "
             f"{x:.1f}x real time (target >= {TARGET_X:g}x); "
             + ", ".join(
                 f"{k}={v if not isinstance(v, float) else round(v, 2)}"

@@ -2,7 +2,8 @@
 
 ``--autopilot virtual`` (default) starts our virtual Pixhawk
 (:mod:`sitl_plant.vehicle.runner`) in a thread and links it to the plant by the HIL
-wire contract over loopback (UDP, or TCP with ``--hil-tcp``). ``--autopilot external``
+wire contract over loopback (UDP, or TCP with ``--hil-tcp``); with ``--hil-link memory``
+both run in one thread and exchange the same encoded HIL bytes in memory. ``--autopilot external``
 runs the plant alone, for a real PX4 SITL / HITL or any autopilot that speaks PX4's
 simulator protocol. The contract and the PX4 command lines are in ``docs/hil.md``.
 """
@@ -142,6 +143,14 @@ def add_parser(subparsers) -> None:
         choices=("virtual", "external"),
         default="virtual",
         help="virtual: also run our virtual Pixhawk; external: the plant alone",
+    )
+    p.add_argument(
+        "--hil-link",
+        choices=("udp", "memory"),
+        default="udp",
+        help="virtual Pixhawk only: HIL over loopback UDP/TCP (default, PX4-style, two "
+        "threads) or in memory (the same encoded MAVLink bytes, one thread, faster); the "
+        "offboard/GCS links are UDP either way",
     )
     p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING, ...")
     add_plant_arguments(p)
@@ -313,6 +322,15 @@ def main(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 2
+    memory = getattr(args, "hil_link", "udp") == "memory"
+    if memory:
+        if vehicle is None or not hasattr(vehicle, "open_memory_link"):
+            print("error: --hil-link memory needs --autopilot virtual", file=sys.stderr)
+            return 2
+        if args.hil_tcp is not None:
+            print("error: --hil-link memory and --hil-tcp exclude each other", file=sys.stderr)
+            return 2
+        return _main_memory(args, vehicle)
     try:
         transport = make_transport(args)
     except (OSError, ValueError) as exc:
@@ -354,3 +372,26 @@ def main(args: argparse.Namespace) -> int:
         if thread is not None:
             thread.join(5.0)
     return rc or status["vehicle"]
+
+
+def _main_memory(args: argparse.Namespace, vehicle) -> int:
+    """``--hil-link memory``: plant and vehicle in this thread, HIL bytes in memory
+    (:class:`sitl_plant.vehicle.runner.MemoryHilLink`), offboard/GCS over UDP."""
+    try:
+        vns = vehicle_namespace(args, vehicle, _airframe_and_order(args)[1])
+        transport = vehicle.open_memory_link(vns)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        plant = build_plant(args, transport)
+    except (ConfigError, ValueError) as exc:
+        transport.close()
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return plant.run(threading.Event())
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        transport.close()

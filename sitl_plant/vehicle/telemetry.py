@@ -50,6 +50,19 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
 }
 
+#: Messages built from the attitude/position estimate: never sent before it exists.
+STATE_MSGS = frozenset(
+    {
+        M.MAVLINK_MSG_ID_ATTITUDE,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        M.MAVLINK_MSG_ID_ODOMETRY,
+        M.MAVLINK_MSG_ID_ALTITUDE,
+        M.MAVLINK_MSG_ID_VFR_HUD,
+    }
+)
+
 #: Messages REQUEST_MESSAGE / SET_MESSAGE_INTERVAL know about (plus AUTOPILOT_VERSION).
 KNOWN_STREAMS = frozenset(DEFAULT_RATES_HZ) | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
@@ -196,6 +209,12 @@ class Snapshot:
     mission_seq, mission_total : int
     pos_horiz_accuracy_m, pos_vert_accuracy_m : float
         1-sigma position uncertainty of the estimator [m] (0 with ground truth).
+    state_known : bool
+        False until the attitude/position source has produced its first value (the
+        first HIL_STATE_QUATERNION with ``--ground-truth``, the first estimator output
+        otherwise). Until then ``state`` is a placeholder and the messages that carry
+        it (:data:`STATE_MSGS`) are not sent, as PX4 sends none before its estimator
+        publishes.
     """
 
     time_usec: int
@@ -226,6 +245,7 @@ class Snapshot:
     mission_total: int = 0
     pos_horiz_accuracy_m: float = 0.0
     pos_vert_accuracy_m: float = 0.0
+    state_known: bool = True
 
 
 #: ESTIMATOR_STATUS.flags of a valid attitude / a valid velocity + position solution
@@ -261,7 +281,10 @@ class TelemetryBuilder:
         )
 
     def build(self, msg_id: int, s: Snapshot) -> mavlink2.MAVLink_message | None:
-        """The message ``msg_id`` for snapshot ``s`` (None if it cannot be built now)."""
+        """The message ``msg_id`` for snapshot ``s`` (None if it cannot be built now:
+        unknown, or a :data:`STATE_MSGS` message while ``s.state_known`` is False)."""
+        if not s.state_known and msg_id in STATE_MSGS:
+            return None
         fn = self._table.get(msg_id)
         return fn(self, s) if fn is not None else None
 
