@@ -74,6 +74,9 @@ def sitl_command(
         f"127.0.0.1:{offboard_port}",
         "--offboard-remote",
         f"127.0.0.1:{daemon_port}",
+        # face east (NED heading 90 deg), the thesis's psi = 0, as in `sitl-plant sim step`
+        "--initial-heading-deg",
+        "90",
     ]
     if not realistic:
         cmd += ["--sensors", "ideal", "--ground-truth"]
