@@ -32,5 +32,6 @@ def quad_config():
 
     return load_quad_config(CONFIG / "quad_thesis.yaml")
 
+
 #: The real PX4 v1.14.3 SITL telemetry log (copied from shared/reference, see its README).
 REFERENCE_TLOG = REPO / "tests" / "data" / "reference" / "px4-v1.14.3-sih-offboard.tlog"
