@@ -190,9 +190,13 @@ def test_decoded_float32_fields_read_as_written():
 
 @given(st.floats(allow_nan=False, allow_infinity=False, width=32))
 def test_f32_shortest_keeps_the_float32(v):
+    def significant_digits(x: float) -> int:
+        return next(d for d in range(1, 18) if float(f"{x:.{d}g}") == x)
+
     s = f32_shortest(v)
     assert f32(s) == f32(v)
-    assert len(repr(s)) <= len(repr(f32(v)))
+    # never more significant digits than the float32 itself needs (1e12, not 999999995904)
+    assert significant_digits(s) <= significant_digits(f32(v))
 
 
 # --------------------------------------------------------------------------- QGC
