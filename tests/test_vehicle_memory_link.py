@@ -72,14 +72,15 @@ def test_memory_hil_link_flies_the_step_mission_like_the_udp_link(tmp_path):
         assert m["reach_s"] == pytest.approx(u["reach_s"], rel=0.02), (axis, m, u)
         assert m["overshoot_pct"] == pytest.approx(u["overshoot_pct"], abs=0.05), (axis, m, u)
         assert m["sse_m"] == pytest.approx(u["sse_m"], abs=quantum_m), (axis, m, u)
-        assert m["rms_m"] == pytest.approx(u["rms_m"], rel=0.03), (axis, m, u)
     # the trajectories on a common time base, from take-off to the end of the step's hold
     # (after it the vehicle lands in AUTO.LAND, which the daemon only watches)
     a, b = (np.load(tmp_path / k / "flight.npz") for k in ("memory", "udp"))
     t_end = min(a["t_mission_s"][-1], b["t_mission_s"][-1], mem["onset_s"] + 20.0)
     # The daemon starts its mission clock on the first telemetry after arming, which the
     # wall-clock boot phase can move by a few 4 ms lockstep periods between the two runs:
-    # allow one common time shift of up to 5 periods, then two position quanta.
+    # allow one common time shift of up to 5 periods, then two position quanta. (The RMS
+    # error over the step is not compared: during a 3 m step that shift alone moves it by
+    # several percent; the aligned comparison below is the stricter check.)
     tg = np.arange(0.1, t_end - 0.1, 0.004)
     for c in "xyz":
         pa = np.interp(tg, a["t_mission_s"], a[f"pos_enu_m_{c}"])
