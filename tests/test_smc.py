@@ -181,3 +181,23 @@ def test_recovers_after_a_non_finite_sample(quad_config, build):
     good = ctrl.update(0.051, hover_state(), ref)
     assert good.attitude.valid and good.torque.valid
     assert all(math.isfinite(v) for v in good.attitude.euler_rate_rad_s + good.attitude.euler_rad)
+
+
+def test_non_finite_reference_yaw_rate_is_an_invalid_command_for_every_smc(quad_config):
+    # GIVEN a reference whose yaw rate is NaN WHEN any SMC position loop runs
+    # THEN it returns valid=False at hover thrust instead of passing the NaN on
+    import math
+
+    from autopilot.control.registry import make_controller
+    from autopilot.frames import quat_from_euler_zyx
+    from autopilot.types import Reference, VehicleState
+
+    state = VehicleState(
+        0.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), quat_from_euler_zyx(0, 0, 0),
+        (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+    )  # fmt: skip
+    ref = Reference(0.0, (0.0, 0.0, 2.0), yaw_rate_rad_s=math.nan)
+    for name in ("smc", "smc-nn", "smc-nn-plus"):
+        cmd = make_controller(name, quad_config).position.update(0.0, state, ref)
+        assert not cmd.valid, name
+        assert cmd.thrust_n == pytest.approx(quad_config.airframe.weight_n), name

@@ -69,6 +69,29 @@ def nominal_limits(config: QuadConfig) -> tuple[float, float, float, float, floa
     )
 
 
+def attitude_command(
+    u1_n: float,
+    euler_rad: tuple[float, float, float],
+    rate_rad_s: tuple[float, float],
+    acc_rad_s2: tuple[float, float],
+    reference: Reference,
+    hover_n: float,
+) -> AttitudeCommand:
+    """The position loop's output, or ``valid=False`` at hover thrust if anything is non-finite.
+
+    ``euler_rad`` is (phi_d, theta_d, psi_d); ``rate_rad_s`` / ``acc_rad_s2`` are the
+    roll/pitch derivatives from the attitude reference; the yaw derivatives come from the
+    reference. One validity rule shared by every SMC position loop.
+    """
+    p, t, psi_d = euler_rad
+    dp, dt = rate_rad_s
+    ddp, ddt = acc_rad_s2
+    yr, ya = reference.yaw_rate_rad_s, reference.yaw_acc_rad_s2
+    if not _isfinite(u1_n + p + t + psi_d + dp + dt + ddp + ddt + yr + ya):
+        return AttitudeCommand(hover_n, (0.0, 0.0, 0.0), valid=False)
+    return AttitudeCommand(u1_n, (p, t, psi_d), (dp, dt, yr), (ddp, ddt, ya))
+
+
 def thrust_and_tilt(
     mass_kg: float,
     g_m_s2: float,
@@ -221,17 +244,12 @@ class SmcPositionController:
             "phi_d_raw": phi_raw,
             "theta_d_raw": theta_raw,
         }
-        if not _isfinite(
-            u1 + p + t + dp + dtt + ddp + ddt + reference.yaw_rate_rad_s + reference.yaw_acc_rad_s2
-        ):
-            self.attitude_reference.reset()
-            return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
-        return AttitudeCommand(
-            u1,
-            (p, t, psi_d),
-            (dp, dtt, reference.yaw_rate_rad_s),
-            (ddp, ddt, reference.yaw_acc_rad_s2),
+        cmd = attitude_command(
+            u1, (p, t, psi_d), (dp, dtt), (ddp, ddt), reference, self.mass_kg * self.g_m_s2
         )
+        if not cmd.valid:
+            self.attitude_reference.reset()
+        return cmd
 
 
 class SmcAttitudeController:

@@ -75,7 +75,7 @@ from autopilot.control.base import Cascade
 from autopilot.control.nn import activation_derivative
 from autopilot.control.reference_filter import AttitudeReference
 from autopilot.control.se3 import gains_from_extra
-from autopilot.control.smc import SmcAttitudeController, thrust_and_tilt
+from autopilot.control.smc import SmcAttitudeController, attitude_command, thrust_and_tilt
 from autopilot.frames import euler_rates_from_body_rates, wrap_pi
 from autopilot.types import AttitudeCommand, Reference, TorqueCommand, VehicleState
 
@@ -687,13 +687,8 @@ class SmcNnPlusPosition:
             "sigma_y": ay.sigma,
             "sigma_z": az.sigma,
         }
-        if not _isfinite(u1 + p + t + dp + dtt + ddp + ddt + psi_d):
-            return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
-        return AttitudeCommand(
-            u1,
-            (p, t, psi_d),
-            (dp, dtt, reference.yaw_rate_rad_s),
-            (ddp, ddt, reference.yaw_acc_rad_s2),
+        return attitude_command(
+            u1, (p, t, psi_d), (dp, dtt), (ddp, ddt), reference, self.mass_kg * self.g_m_s2
         )
 
 
