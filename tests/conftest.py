@@ -16,6 +16,38 @@ if os.environ.get("CI"):
     settings.load_profile("ci")
 
 REPO = Path(__file__).resolve().parent.parent
+
+from px4_harness import px4_sih  # noqa: E402,F401  (fixture re-exported to every test)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "px4: needs the real PX4 SITL (skipped without it)")
+
+
+def pytest_collection_modifyitems(config, items):
+    # Every test using a PX4 fixture is a px4 test, so CI can insist that none was skipped.
+    for item in items:
+        if any(name.startswith("px4_") for name in getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.px4)
+
+
+_PX4_SKIPPED: list[str] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and "px4" in report.keywords:
+        _PX4_SKIPPED.append(report.nodeid)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    # CI has PX4: a skipped px4 test there means the harness is broken, which must be red.
+    if os.environ.get("CI") and _PX4_SKIPPED:
+        print(f"\nCI: {len(_PX4_SKIPPED)} PX4 test(s) were skipped; PX4 must run in CI:")
+        for nodeid in _PX4_SKIPPED[:20]:
+            print(f"  {nodeid}")
+        session.exitstatus = 1
+
+
 CONFIG = REPO / "config"
 
 
