@@ -13,21 +13,90 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from autopilot.yamlio import apply_overrides, build_dataclass, load_yaml_node
+from autopilot.yamlio import (
+    ConfigError,
+    ConfigIssue,
+    apply_overrides,
+    build_dataclass,
+    load_yaml_node,
+)
 
 POS = {"gt": 0.0}
 NONNEG = {"ge": 0.0}
 
 
+#: kinds of packaged YAML -> their sub-directory of the packaged config
+CONFIG_KINDS = {"airframe": "", "mission": "missions", "scenario": "scenarios"}
+
+
 def repo_config_dir() -> Path:
-    """Directory holding the shipped YAML (``$AUTOPILOT_CONFIG_DIR`` overrides)."""
+    """Directory holding the shipped YAML: airframes, ``missions/``, ``scenarios/``.
+
+    ``$AUTOPILOT_CONFIG_DIR`` overrides; else the installed package ``autopilot.data``
+    (the repository's ``config/`` mapped into the wheel, see setup.py) through
+    :mod:`importlib.resources`; else, in a source tree that was never installed, the
+    ``config/`` beside the ``autopilot`` package.
+    """
     env = os.environ.get("AUTOPILOT_CONFIG_DIR")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "config"
+    try:
+        root = resources.files("autopilot.data")
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "config"
+    if not isinstance(root, Path):  # e.g. a zipped install: not supported
+        raise RuntimeError(f"autopilot.data is not a directory on disk ({root!r})")
+    return root
+
+
+def packaged_names(kind: str) -> list[str]:
+    """Names (file stems) of the packaged files of ``kind`` ("airframe", "mission",
+    "scenario"), sorted."""
+    d = repo_config_dir() / CONFIG_KINDS[kind]
+    return sorted(p.stem for p in d.glob("*.yaml"))
+
+
+def _is_bare_name(text: str) -> bool:
+    return bool(text) and "/" not in text and os.sep not in text and not text.startswith(".")
+
+
+def packaged_path(kind: str, name: str) -> Path:
+    """The packaged file of ``kind`` called ``name`` (``step`` or ``step.yaml``).
+
+    Raises :class:`autopilot.yamlio.ConfigError` (unreadable) naming the packaged names.
+    """
+    stem = name[: -len(Path(name).suffix)] if Path(name).suffix in (".yaml", ".yml") else name
+    cand = repo_config_dir() / CONFIG_KINDS[kind] / f"{stem}.yaml"
+    if _is_bare_name(name) and cand.is_file():
+        return cand
+    known = ", ".join(packaged_names(kind)) or "none"
+    raise ConfigError(
+        [ConfigIssue(name, 1, 1, "", f"no such file, and no packaged {kind} of that name "
+                     f"(packaged {kind}s: {known})")],
+        unreadable=True,
+    )  # fmt: skip
+
+
+def resolve_config_path(name_or_path: str | Path, kind: str) -> Path:
+    """A path that exists is a path; otherwise a bare name (``step``, ``quad_thesis.yaml``)
+    is looked up among the packaged files of ``kind`` (see :func:`packaged_path`).
+
+    Raises :class:`autopilot.yamlio.ConfigError` (unreadable) when it is neither.
+    """
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    if _is_bare_name(str(name_or_path)):
+        return packaged_path(kind, str(name_or_path))
+    known = ", ".join(packaged_names(kind)) or "none"
+    raise ConfigError(
+        [ConfigIssue(str(p), 1, 1, "", f"no such file (packaged {kind}s, by name: {known})")],
+        unreadable=True,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,12 +345,13 @@ class QuadConfig:
 def load_quad_config(
     path: str | Path | None = None, overrides: list[str] | None = None
 ) -> QuadConfig:
-    """Load and validate an airframe/gains file (default: ``config/quad_thesis.yaml``).
+    """Load and validate an airframe/gains file (default: the packaged ``quad_thesis``).
 
+    ``path`` is a file path, or the name of a packaged airframe (``quad_thesis``).
     ``overrides`` are ``key.path=value`` strings applied before validation.
     Raises :class:`autopilot.yamlio.ConfigError` naming file, line and key.
     """
-    p = Path(path) if path is not None else repo_config_dir() / "quad_thesis.yaml"
+    p = resolve_config_path(path if path is not None else "quad_thesis", "airframe")
     node = load_yaml_node(p)
     if overrides:
         node = apply_overrides(node, overrides, str(p))

@@ -135,7 +135,8 @@ class Scenario:
 
 
 def scenario_dir() -> Path:
-    """``config/scenarios`` of the repository (honours ``$AUTOPILOT_CONFIG_DIR``)."""
+    """The packaged ``scenarios/`` (``config/scenarios`` of the repository; honours
+    ``$AUTOPILOT_CONFIG_DIR``; see :func:`autopilot.config.repo_config_dir`)."""
     return repo_config_dir() / "scenarios"
 
 
@@ -162,7 +163,7 @@ def _resolve_mission_path(mission: str, scenario_path: Path) -> Path:
     p = Path(mission)
     if p.suffix in (".yaml", ".yml"):
         return p if p.is_absolute() else (scenario_path.parent / p)
-    return repo_config_dir() / "missions" / f"{mission}.yaml"
+    return repo_config_dir() / "missions" / f"{mission}.yaml"  # a packaged mission by name
 
 
 def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:

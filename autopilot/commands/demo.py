@@ -2,7 +2,8 @@
 
 1. starts the bundled SITL (plant + virtual Pixhawk) as a subprocess,
    ``sitl-plant run --lockstep-offboard`` on free loopback ports;
-2. flies ``config/missions/step.yaml`` with the offboard daemon (SMC-NN by default);
+2. flies the packaged ``step`` mission (``config/missions/step.yaml``) with the offboard
+   daemon (SMC-NN by default);
 3. runs the in-process simulation of the same scenario (``sitl-plant sim step --json``,
    a subprocess: autopilot never imports sitl_plant);
 4. prints the metrics of both beside the thesis's Table 4.3, writes the plots;
@@ -157,11 +158,12 @@ def _sitl_log_tail(path: Path, n: int = 12) -> str:
 def main(args: argparse.Namespace) -> int:
     """Run the demo; returns the flight's exit status (2 if the SITL cannot start)."""
     from autopilot.commands.plot import make_plots
-    from autopilot.config import load_quad_config, repo_config_dir
+    from autopilot.config import load_quad_config, packaged_path
     from autopilot.control.registry import make_controller
     from autopilot.daemon import Daemon, DaemonConfig, offboard_quad_config
     from autopilot.link.offboard import ExitCode
     from autopilot.link.transport import Transport
+    from autopilot.link.urls import LinkUrl
     from autopilot.mission import load_mission
     from autopilot.yamlio import ConfigError
 
@@ -173,8 +175,8 @@ def main(args: argparse.Namespace) -> int:
         if args.realistic
         else "ideal sensors, ground truth"
     )
-    mission_path = repo_config_dir() / "missions" / "step.yaml"
     try:  # everything that can be wrong offline, before anything starts
+        mission_path = packaged_path("mission", "step")
         quad = load_quad_config()
         mission = load_mission(mission_path)
         cascade = make_controller(args.controller, offboard_quad_config(quad))
@@ -182,6 +184,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"autopilot demo: {exc}", file=err)
         return int(ExitCode.USAGE)
     daemon_port, hil_port, offboard_port = free_udp_ports(3)
+    url = LinkUrl("udpin", host="127.0.0.1", port=daemon_port).to_pymavlink()
     cmd = sitl_command(daemon_port, hil_port, offboard_port, args.realistic)
     print(
         f"[demo] 1/3 starting the bundled SITL (6-DOF plant + virtual Pixhawk, {sensors}):\n"
@@ -212,8 +215,7 @@ def main(args: argparse.Namespace) -> int:
     sim_thread.start()
     print(
         f"[demo] 3/3 flying it with the offboard daemon, as `autopilot fly "
-        f"{mission_path.relative_to(mission_path.parents[2])} --controller {args.controller} "
-        f"--connect udpin:127.0.0.1:{daemon_port}`",
+        f"{mission_path.stem} --controller {args.controller} --connect {url}`",
         file=err,
     )
     t0 = time.monotonic()
@@ -239,7 +241,7 @@ def main(args: argparse.Namespace) -> int:
     watcher = threading.Thread(target=watch_sitl, daemon=True)
     watcher.start()
     try:
-        cfg = DaemonConfig(url=f"udpin:127.0.0.1:{daemon_port}", status_interval_s=1.0)
+        cfg = DaemonConfig(url=url, status_interval_s=1.0)
         link = Transport(cfg.url, cfg.own_sysid, 191, tlog_path=out_dir / "flight.tlog")
         daemon = Daemon(cfg, quad, mission, cascade.position, link, args.controller, out_dir, err)
         watchdog = threading.Timer(args.timeout, out_of_time)

@@ -19,13 +19,20 @@ from autopilot.mission.schema import Mission, gain_overrides
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``fly``."""
     p = sub.add_parser("fly", help="fly a mission offboard (SET_ATTITUDE_TARGET to PX4)")
-    p.add_argument("mission", help="mission YAML (e.g. config/missions/step.yaml)")
-    p.add_argument("--connect", default="udpin:127.0.0.1:14540", help="pymavlink URL")
+    p.add_argument("mission", help="mission YAML path, or a packaged mission by name (e.g. step)")
+    p.add_argument(
+        "--connect",
+        default="udpin:127.0.0.1:14540",
+        help="udpin:H:P, udpout:H:P, tcp:H:P, DEVICE,BAUD or the MAVSDK forms "
+        "(docs/connections.md)",
+    )
     p.add_argument(
         "--controller", default=None, help="controller name (default: the mission's, else smc-nn)"
     )
     p.add_argument(
-        "--config", default=None, help="airframe/gains YAML (default config/quad_thesis.yaml)"
+        "--config",
+        default=None,
+        help="airframe/gains YAML path or packaged name (default quad_thesis)",
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="config override"
@@ -86,18 +93,20 @@ def build(args: argparse.Namespace):
     """Load and validate config, mission, controller: (cfg, quad, mission, cascade, name)."""
     from dataclasses import replace
 
-    from autopilot.config import load_quad_config
+    from autopilot.config import load_quad_config, resolve_config_path
     from autopilot.control.registry import make_controller
     from autopilot.daemon import DaemonConfig, offboard_quad_config
     from autopilot.link.offboard import HandoverConfig
+    from autopilot.link.urls import parse_url
     from autopilot.mission import load_mission
 
-    mission = load_mission(args.mission)
+    url = parse_url(args.connect).to_pymavlink()  # LinkUrlError (a ValueError): exit 2
+    mission = load_mission(resolve_config_path(args.mission, "mission"))
     quad = load_quad_config(args.config, gain_overrides(mission) + list(args.set) or None)
     name = _controller_name(args, mission)
     cascade = make_controller(name, offboard_quad_config(quad, args.attitude_reference))
     cfg = DaemonConfig(
-        url=args.connect,
+        url=url,
         sysid=args.sysid,
         own_sysid=args.own_sysid,
         rate_hz=args.rate,

@@ -30,7 +30,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     v.set_defaults(func=cmd_validate)
 
     def link(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--connect", default=DEFAULT_URL, help=f"MAVSDK URL ({DEFAULT_URL})")
+        sp.add_argument(
+            "--connect",
+            default=DEFAULT_URL,
+            help="udpin://H:P, tcpout://H:P, serial://DEV:BAUD or the pymavlink forms "
+            "(docs/connections.md)",
+        )
         sp.add_argument("--timeout", type=float, default=30.0, help="overall timeout [s]")
         sp.add_argument("--system-id", type=int, default=1, help="vehicle system id")
 
@@ -68,9 +73,12 @@ def _print_error(exc: ConfigError) -> int:
 
 
 def _load(path: str, max_speed: float | None = None):
+    """A mission file, or a packaged mission by name (ConfigError if neither)."""
+    from autopilot.config import resolve_config_path
     from autopilot.mission.schema import MAX_SPEED_M_S, load_mission
 
-    return load_mission(path, max_speed if max_speed is not None else MAX_SPEED_M_S)
+    p = resolve_config_path(path, "mission")
+    return load_mission(p, max_speed if max_speed is not None else MAX_SPEED_M_S)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

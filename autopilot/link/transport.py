@@ -3,9 +3,10 @@
 It moves messages and nothing else: open a pymavlink URL, send a message, wait for and
 drain received messages, keep a ``.tlog`` of both directions, and optionally sign.
 
-URLs (pymavlink style): ``udpin:127.0.0.1:14540`` (default; bind and answer the sender),
-``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, and serial as
-``/dev/ttyACM0,921600``.
+URLs: ``udpin:127.0.0.1:14540`` (default; bind and answer the sender),
+``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, serial as
+``/dev/ttyACM0,921600``, and the MAVSDK spellings of each (:mod:`autopilot.link.urls`,
+``docs/connections.md``).
 
 The ``.tlog`` is pymavlink's standard telemetry-log format: for each message an
 8-byte big-endian microsecond UNIX timestamp followed by the raw MAVLink packet, so
@@ -25,6 +26,8 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
+
+from autopilot.link.urls import check_serial_device, lock_serial_fd, parse_url  # noqa: E402
 
 
 def load_signing_key(path: str | Path) -> bytes:
@@ -48,11 +51,19 @@ def load_signing_key(path: str | Path) -> bytes:
 
 
 def split_url(url: str) -> tuple[str, int | None]:
-    """(device, baud) of a pymavlink URL; serial URLs are ``DEVICE,BAUD``."""
-    if "," in url and not url.startswith(("udp", "tcp")):
-        dev, baud = url.rsplit(",", 1)
-        return dev, int(baud)
-    return url, None
+    """(device, baud) of any accepted URL (:mod:`autopilot.link.urls`; raises LinkUrlError)."""
+    u = parse_url(url)
+    return (u.device, u.baud) if u.is_serial else (u.to_pymavlink(), None)
+
+
+def _open(device: str, kwargs: dict):
+    """mavutil.mavlink_connection, with a serial port's failure as a one-line OSError."""
+    try:
+        return mavutil.mavlink_connection(device, dialect="common", **kwargs)
+    except OSError:
+        raise
+    except Exception as exc:  # serial.SerialException and pymavlink's own errors
+        raise OSError(f"cannot open {device}: {exc}") from None
 
 
 class Transport:
@@ -61,7 +72,7 @@ class Transport:
     Parameters
     ----------
     url : str
-        pymavlink URL.
+        Any form of :mod:`autopilot.link.urls` (pymavlink or MAVSDK syntax).
     source_system, source_component : int
         Our ids.
     tlog_path : path or None
@@ -85,7 +96,14 @@ class Transport:
         kwargs: dict = {"source_system": source_system, "source_component": source_component}
         if baud is not None:
             kwargs["baud"] = baud
-        self.conn = mavutil.mavlink_connection(device, dialect="common", **kwargs)
+            check_serial_device(device)  # absent / busy / no permission: one-line OSError
+        self.conn = _open(device, kwargs)
+        if baud is not None:
+            try:
+                lock_serial_fd(self.conn.port.fileno(), device)
+            except OSError:
+                self.conn.close()
+                raise
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"
         self.url = url
         self._clock = clock

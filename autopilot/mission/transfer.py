@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from autopilot.link.urls import LinkUrlError, check_serial_device, parse_url
 from autopilot.mission.mavlink_items import (
     MissionItemInt,
     items_equivalent,
@@ -129,7 +130,9 @@ class Link:
     Parameters
     ----------
     url : str
-        MAVSDK connection URL, e.g. ``udpin://127.0.0.1:14540``.
+        Connection URL in any form of :mod:`autopilot.link.urls` (``udpin://127.0.0.1:14540``,
+        ``udpin:127.0.0.1:14540``, ``/dev/ttyACM0,921600``, ...); given to MAVSDK in its own
+        syntax. Raises :class:`autopilot.link.urls.LinkUrlError` if malformed.
     timeout_s : float
         Bound for waiting for the vehicle and for every operation [s].
     system_id : int | None
@@ -137,7 +140,8 @@ class Link:
     """
 
     def __init__(self, url: str, timeout_s: float = 30.0, system_id: int | None = 1):
-        self.url = url
+        self.link_url = parse_url(url)
+        self.url = self.link_url.to_mavsdk()
         self.timeout_s = timeout_s
         self.system_id = system_id
         self._sdk: Any = None
@@ -147,6 +151,11 @@ class Link:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        if self.link_url.is_serial:  # absent / busy: say so, not "no heartbeat"
+            try:
+                check_serial_device(self.link_url.device)
+            except OSError as exc:
+                raise TransferError("error", str(exc)) from None
         self._sdk = Mavsdk(cfg)
         try:
             await asyncio.wait_for(self._sdk.add_any_connection(self.url), self.timeout_s)
@@ -319,6 +328,12 @@ def run_cli(op: Callable, args: Any, **kw: Any) -> int:
 
     def log(s: str) -> None:
         print(s, file=sys.stderr)
+
+    try:
+        parse_url(args.connect)
+    except LinkUrlError as exc:
+        log(f"error (usage): {exc}")
+        return 2
 
     async def main() -> int:
         async with Link(args.connect, args.timeout, args.system_id) as link:
