@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 
+from autopilot import progress
 from autopilot.control.registry import controller_names
 from autopilot.thesis import TABLE_4_3
 from autopilot.yamlio import ConfigError
@@ -49,16 +50,22 @@ def main(args: argparse.Namespace) -> int:
         print(f"sitl-plant compare: {exc}", file=sys.stderr)
         return 2
     results = {}
-    for name in controller_names():
+    names = controller_names()
+    pbar = progress.bar(len(names), f"compare {scenario.name}", show=progress.enabled(args.json))
+    for name in names:
+        pbar.set_postfix_str(name)
         try:
             results[name] = run_timed(scenario, config, name)
         except ImportError as exc:
-            print(f"sitl-plant compare: skipping {name!r}: {exc}", file=sys.stderr)
+            progress.write(f"sitl-plant compare: skipping {name!r}: {exc}", pbar)
         except ValueError as exc:  # the scenario cannot be flown (no onset, no home, ...)
+            pbar.close()
             print(
                 f"sitl-plant compare: cannot fly scenario {scenario.name!r}: {exc}", file=sys.stderr
             )
             return 2
+        pbar.update(1)
+    pbar.close()
     if not results:
         print("sitl-plant compare: no controller could be built", file=sys.stderr)
         return 2

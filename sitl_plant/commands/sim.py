@@ -31,6 +31,7 @@ import sys
 import time
 from typing import Any
 
+from autopilot import progress
 from autopilot.config import QuadConfig, load_quad_config
 from autopilot.control.base import Cascade
 from autopilot.control.registry import controller_names, make_controller
@@ -232,13 +233,18 @@ def main(args: argparse.Namespace) -> int:
     except (ImportError, ValueError) as exc:
         print(f"sitl-plant sim: cannot run controller {controller!r}: {exc}", file=sys.stderr)
         return 2
+    show = progress.enabled(args.json)
+    what = f"sitl-plant sim {scenario.name}: {controller}, {scenario.duration_s:g} s of flight"
     try:
-        result, wall = run_timed(scenario, config, ctrl)
+        with progress.activity(what, show=show):
+            result, wall = run_timed(scenario, config, ctrl)
     except ValueError as exc:  # e.g. a mission without a step/path onset, or without home
         print(f"sitl-plant sim: cannot fly scenario {scenario.name!r}: {exc}", file=sys.stderr)
         return 2
     if args.plot:
-        paths = write_plots(scenario, config, result, args.plot)
+        with progress.activity(f"sitl-plant sim: companion runs and figures -> {args.plot}",
+                               show=show):  # fmt: skip
+            paths = write_plots(scenario, config, result, args.plot)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.json:
         print(json.dumps(result_json(result, wall)))

@@ -17,6 +17,9 @@ import sys
 import time
 from pathlib import Path
 
+from autopilot.progress import bar as progress_bar
+from autopilot.progress import enabled as progress_enabled
+from autopilot.progress import write as progress_write
 from sitl_plant import sweep as sw
 
 
@@ -61,28 +64,31 @@ def main(args: argparse.Namespace) -> int:
     where = f"Ray ({args.ray})" if args.ray else f"{args.workers or os.cpu_count()} processes"
     print(f"sitl-plant sweep: {n} runs of {args.scenario!r} on {where}", file=sys.stderr)
     t0 = time.perf_counter()
+    # on a terminal: a progress bar, each run's line above it; otherwise the lines alone
+    pbar = progress_bar(n, "sweep", show=progress_enabled(), unit="run")
 
     def progress(done: int, total: int, res: sw.SweepResult) -> None:
         q = res.point
         rate = done / max(time.perf_counter() - t0, 1e-9)
-        print(
+        pbar.update(1)
+        progress_write(
             f"[{done}/{total}] {q.controller} m={q.mass_scale:g} J={q.inertia_scale:g} "
             f"w={q.wind_n:g}N Tm={q.motor_tc_s:g}s: {res.status}"
             f"{' in band' if res.in_band else ''}  ({rate:.2f} runs/s)",
-            file=sys.stderr,
-            flush=True,
+            pbar,
         )
 
     try:
-        results = sw.run_sweep(
-            points,
-            scenario=args.scenario,
-            duration_s=args.duration,
-            config_path=args.config,
-            workers=args.workers,
-            ray_address=args.ray,
-            progress=progress,
-        )
+        with pbar:
+            results = sw.run_sweep(
+                points,
+                scenario=args.scenario,
+                duration_s=args.duration,
+                config_path=args.config,
+                workers=args.workers,
+                ray_address=args.ray,
+                progress=progress,
+            )
     except RuntimeError as exc:  # Ray missing
         print(f"sitl-plant sweep: {exc}", file=sys.stderr)
         return 2

@@ -52,6 +52,7 @@ from autopilot.types import QUAT_IDENTITY, ZERO3, SensorSample, Vec3, VehicleSta
 from sitl_plant.hil import codec as hil_codec
 from sitl_plant.hil.transport import CallbackTransport
 from sitl_plant.vehicle import modes as md
+from sitl_plant.vehicle import serial_link
 from sitl_plant.vehicle.attitude import make_attitude_loop
 from sitl_plant.vehicle.mission_server import MissionServer
 from sitl_plant.vehicle.modes import Commander, FlightMode, LandDetector, Readiness
@@ -1002,6 +1003,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--offboard-remote", type=_host_port, default=("127.0.0.1", 14540), metavar="HOST:PORT",
         help="where offboard telemetry goes (default 127.0.0.1:14540)",
     )  # fmt: skip
+    serial_link.add_serial_argument(g)  # --offboard-serial PATH[,BAUD]
     g.add_argument(
         "--gcs-bind", type=_host_port, default=("127.0.0.1", 18570), metavar="HOST:PORT",
         help="local address of the GCS link (default 127.0.0.1:18570)",
@@ -1213,7 +1215,10 @@ def _open_links(
     """Bind the offboard (and GCS) sockets of ``args`` (raises OSError, closing them)."""
     links: dict[str, tuple[socket.socket, tuple[str, int]]] = {}
     try:
-        links["offboard"] = (_udp(args.offboard_bind), args.offboard_remote)
+        links["offboard"] = serial_link.open_offboard(args) or (  # type: ignore[assignment]
+            _udp(args.offboard_bind),
+            args.offboard_remote,
+        )
         if "gcs" in vp.links:
             links["gcs"] = (_udp(args.gcs_bind), args.gcs_remote)
     except OSError:
