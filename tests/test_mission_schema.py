@@ -166,7 +166,7 @@ CASES = {
                 5,
                 3,
                 "geofence",
-                "expected exactly one of 'radius_m' or 'box'",
+                "expected at most one of 'radius_m' or 'box'",
             ),
         ],
     ),
@@ -502,7 +502,7 @@ CASES = {
                 "items[0]",
                 (
                     "expected exactly one item kind per list entry (takeoff, "
-                    "goto, step, path, hover, land, rtl), got keys: takeoff, goto"
+                    "goto, step, path, hover, land, rtl, command), got keys: takeoff, goto"
                 ),
             ),
         ],
@@ -530,7 +530,7 @@ CASES = {
                 "items[1].hoover",
                 (
                     "unknown item kind; did you mean 'hover'? (allowed: takeoff, "
-                    "goto, step, path, hover, land, rtl)"
+                    "goto, step, path, hover, land, rtl, command)"
                 ),
             ),
         ],
@@ -544,7 +544,7 @@ CASES = {
                 "defualts",
                 (
                     "unknown key; did you mean 'defaults'? (allowed: version, "
-                    "name, frame, home, start, defaults, geofence, items)"
+                    "name, frame, home, start, defaults, geofence, rally, items)"
                 ),
             ),
         ],

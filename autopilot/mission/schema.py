@@ -71,13 +71,15 @@ class Home:
     ----------
     lat_deg, lon_deg : float
         Latitude / longitude [deg].
-    alt_m : float
-        Altitude [m] above mean sea level.
+    alt_m : float | None
+        Altitude [m] above mean sea level; None (``null``, as a QGC plan's null
+        ``plannedHomePosition`` altitude) = the vehicle's home altitude at upload time.
+        Mission altitudes are above home, so only AMSL conversions need it.
     """
 
     lat_deg: float = field(metadata={"ge": -90.0, "le": 90.0})
     lon_deg: float = field(metadata={"ge": -180.0, "le": 180.0})
-    alt_m: float = 0.0
+    alt_m: float | None = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,35 +146,94 @@ class FenceBox:
 
 
 @dataclass(frozen=True, slots=True)
+class FencePolygon:
+    """A polygon fence (PX4 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION).
+
+    Attributes
+    ----------
+    inclusion : bool
+        True: the vehicle must stay inside; False: it must stay outside.
+    points : tuple[tuple[float, float], ...]
+        At least 3 vertices, horizontal positions in the mission frame: ``global``
+        [lat_deg, lon_deg], ``local_enu`` [east_m, north_m], ``local_ned`` [north_m, east_m].
+    """
+
+    inclusion: bool
+    points: tuple[tuple[float, float], ...] = field(metadata={"min_len": 3})
+
+
+@dataclass(frozen=True, slots=True)
+class FenceCircle:
+    """A circular fence (MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION / _EXCLUSION).
+
+    ``center`` is a horizontal position in the mission frame (as :class:`FencePolygon`
+    points), ``radius_m`` [m] its radius.
+    """
+
+    inclusion: bool
+    center: tuple[float, float]
+    radius_m: float = field(metadata=POS)
+
+
+@dataclass(frozen=True, slots=True)
 class Geofence:
-    """Maximum altitude above home plus either a radius or a box around home.
+    """Fences: a maximum altitude, a radius or a box around home, polygons and circles.
 
     Attributes
     ----------
     max_altitude_m : float
-        Highest allowed altitude [m] above home.
+        Highest allowed altitude [m] above home; absent (inf) = no altitude limit.
     radius_m : float | None
         Largest horizontal distance [m] from home.
     box : FenceBox | None
         Horizontal box around home (east/north [m]).
+    polygons : tuple[FencePolygon, ...]
+        Inclusion / exclusion polygons (uploaded as MAV_MISSION_TYPE_FENCE).
+    circles : tuple[FenceCircle, ...]
+        Inclusion / exclusion circles (uploaded as MAV_MISSION_TYPE_FENCE).
+
+    A position is inside the fence when it is inside at least one inclusion area (if
+    there is any), outside every exclusion area, within ``radius_m`` / ``box`` and below
+    ``max_altitude_m`` (PX4's rule for polygons and circles, ``Geofence::checkPolygons``).
+    The daemon's own offboard watchdog checks ``max_altitude_m``, ``radius_m`` and
+    ``box`` only; polygons and circles are enforced by the vehicle (PX4's geofence) and
+    checked against every waypoint by the validator.
     """
 
-    max_altitude_m: float = field(metadata=POS)
+    max_altitude_m: float = field(default=math.inf, metadata=POS)
     radius_m: float | None = field(default=None, metadata=POS)
     box: FenceBox | None = None
+    polygons: tuple[FencePolygon, ...] = ()
+    circles: tuple[FenceCircle, ...] = ()
 
     def __post_init__(self) -> None:
-        if (self.radius_m is None) == (self.box is None):
-            raise ValueError("expected exactly one of 'radius_m' or 'box'")
+        if self.radius_m is not None and self.box is not None:
+            raise ValueError("expected at most one of 'radius_m' or 'box'")
+        if (
+            math.isinf(self.max_altitude_m)
+            and self.radius_m is None
+            and self.box is None
+            and not self.polygons
+            and not self.circles
+        ):
+            raise ValueError(
+                "an empty geofence; expected at least one of max_altitude_m, radius_m, box, "
+                "polygons, circles"
+            )
 
     def horizontal_violation(self, east_m: float, north_m: float) -> str | None:
-        """Why (east, north) [m from home] is outside the fence, or None if inside."""
+        """Why (east, north) [m from home] is outside the radius / box, or None if inside.
+
+        Polygons and circles are not considered here (they need the home to be placed;
+        see :func:`area_violation`).
+        """
         if self.radius_m is not None:
             d = math.hypot(east_m, north_m)
             if d > self.radius_m:
                 return f"{d:.2f} m from home, expected at most {self.radius_m:g} m (fence radius)"
             return None
-        assert self.box is not None
+        if self.box is None:
+            return None
         (e0, e1), (n0, n1) = self.box.east_m, self.box.north_m
         if not (e0 <= east_m <= e1 and n0 <= north_m <= n1):
             return (
@@ -275,7 +336,66 @@ class Rtl:
     speed_m_s: float | None = field(default=None, metadata=POS)
 
 
-Item = Takeoff | Goto | Step | PathItem | Hover | Land | Rtl
+#: Commands a ``command`` item may carry: passed to the vehicle verbatim (our reference
+#: generator does nothing for them, except NAV_DELAY, which holds for param1 seconds).
+#: All are accepted by PX4 v1.14.3's mission manager (checked against the bundled SITL).
+PASS_THROUGH: dict[int, str] = {
+    93: "NAV_DELAY",
+    195: "DO_SET_ROI_LOCATION",
+    197: "DO_SET_ROI_NONE",
+    201: "DO_SET_ROI",
+    203: "DO_DIGICAM_CONTROL",
+    206: "DO_SET_CAM_TRIGG_DIST",
+    211: "DO_GRIPPER",
+    214: "DO_SET_CAM_TRIGG_INTERVAL",
+    2000: "IMAGE_START_CAPTURE",
+    2001: "IMAGE_STOP_CAPTURE",
+}
+MAV_CMD_NAV_DELAY = 93
+MAV_CMD_DO_SET_ROI_LOCATION = 195
+MAV_CMD_DO_SET_ROI = 201
+MAV_ROI_LOCATION = 3
+
+P7 = tuple[float | None, float | None, float | None, float | None, float | None, float | None,
+           float | None]  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """A MAVLink command passed to the vehicle as it is (see :data:`PASS_THROUGH`).
+
+    Attributes
+    ----------
+    id : int
+        MAV_CMD number (one of :data:`PASS_THROUGH`).
+    params : tuple of 7 float | None
+        param1..param7 as in a QGC plan (``null`` = NaN). For the commands with a
+        location (DO_SET_ROI_LOCATION, and DO_SET_ROI with param1 = 3 = MAV_ROI_LOCATION)
+        params 5..7 are a position in the mission frame (``global``: lat_deg, lon_deg,
+        altitude above home); for the others they are sent as MISSION_ITEM_INT x, y
+        (rounded to integers, as MAV_FRAME_MISSION carries them) and z.
+
+    Our reference does nothing for these items, except NAV_DELAY (param1 = delay [s]),
+    which holds the current position for that time, as PX4 does.
+    """
+
+    id: int = field(metadata={"choices": tuple(PASS_THROUGH)})
+    params: P7 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def has_position(self) -> bool:
+        """True when params 5..7 are a location (sent in a global frame)."""
+        return self.id == MAV_CMD_DO_SET_ROI_LOCATION or (
+            self.id == MAV_CMD_DO_SET_ROI and self.params[0] == MAV_ROI_LOCATION
+        )
+
+    @property
+    def name(self) -> str:
+        """MAV_CMD name without the prefix, e.g. ``DO_GRIPPER``."""
+        return PASS_THROUGH.get(self.id, str(self.id))
+
+
+Item = Takeoff | Goto | Step | PathItem | Hover | Land | Rtl | Command
 
 #: YAML item kind -> record class
 ITEM_KINDS: dict[str, type] = {
@@ -286,6 +406,7 @@ ITEM_KINDS: dict[str, type] = {
     "hover": Hover,
     "land": Land,
     "rtl": Rtl,
+    "command": Command,
 }
 KIND_OF: dict[type, str] = {v: k for k, v in ITEM_KINDS.items()}
 
@@ -312,6 +433,9 @@ class Mission:
         Speeds, acceptance radius, yaw, controller.
     geofence : Geofence | None
         Optional fence, checked by the validator.
+    rally : tuple[Vec3, ...]
+        Rally (safe) points in the mission frame, altitude above home (uploaded as
+        MAV_MISSION_TYPE_RALLY, MAV_CMD_NAV_RALLY_POINT).
     source : str
         File name the mission was read from (not part of the YAML).
     """
@@ -324,6 +448,7 @@ class Mission:
     start: Literal["ground", "airborne"] = "ground"
     defaults: Defaults = Defaults()
     geofence: Geofence | None = None
+    rally: tuple[tuple[float, float, float], ...] = ()
     source: str = "<mission>"
 
 
@@ -338,6 +463,7 @@ class _Top:
     start: Literal["ground", "airborne"] = "ground"
     defaults: Defaults = Defaults()
     geofence: Geofence | None = None
+    rally: tuple[tuple[float, float, float], ...] = ()
     items: int | None = None
 
 
@@ -351,8 +477,72 @@ def position_to_enu(mission: Mission, pos: Vec3, home: Home | None = None) -> Ve
     h = home or mission.home
     if h is None:
         return None
-    ned = frames.geodetic_to_ned(pos[0], pos[1], h.alt_m + pos[2], h.lat_deg, h.lon_deg, h.alt_m)
+    a = h.alt_m or 0.0  # altitudes are above home: the home's AMSL value cancels
+    ned = frames.geodetic_to_ned(pos[0], pos[1], a + pos[2], h.lat_deg, h.lon_deg, a)
     return frames.ned_to_enu(ned)
+
+
+def horizontal_to_enu(
+    frame: str, pt: tuple[float, float], home: Home | None
+) -> tuple[float, float] | None:
+    """A mission-frame horizontal position (fence vertex, circle centre) -> (east, north) [m].
+
+    ``global``: [lat_deg, lon_deg] around ``home`` (None if no home); ``local_enu``:
+    [east, north]; ``local_ned``: [north, east].
+    """
+    if frame == "local_enu":
+        return (float(pt[0]), float(pt[1]))
+    if frame == "local_ned":
+        return (float(pt[1]), float(pt[0]))
+    if home is None:
+        return None
+    n, e, _ = frames.geodetic_to_ned(pt[0], pt[1], 0.0, home.lat_deg, home.lon_deg, 0.0)
+    return (e, n)
+
+
+def point_in_polygon(p: tuple[float, float], poly: list[tuple[float, float]]) -> bool:
+    """Even-odd rule: is ``p`` inside the polygon ``poly`` (same 2-D coordinates)?"""
+    inside = False
+    x, y = p
+    n = len(poly)
+    for i in range(n):
+        (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % n]
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+def area_violation(
+    frame: str, fence: Geofence, east_m: float, north_m: float, home: Home | None
+) -> str | None:
+    """Why (east, north) [m from home] breaks the polygon / circle fences (None if not).
+
+    PX4's rule: inside at least one inclusion area (when there is one), outside every
+    exclusion area. Areas that cannot be placed (``global`` without home) are skipped.
+    """
+    inclusion_seen, inside_inclusion = False, False
+    for kind, idx, incl, inside in _areas(frame, fence, east_m, north_m, home):
+        if incl:
+            inclusion_seen = True
+            inside_inclusion = inside_inclusion or inside
+        elif inside:
+            return f"inside exclusion fence geofence.{kind}[{idx}]"
+    if inclusion_seen and not inside_inclusion:
+        return "outside every inclusion fence (geofence.polygons / geofence.circles)"
+    return None
+
+
+def _areas(frame: str, fence: Geofence, e: float, n: float, home: Home | None):
+    for i, poly in enumerate(fence.polygons):
+        pts = [horizontal_to_enu(frame, v, home) for v in poly.points]
+        if any(q is None for q in pts):
+            continue
+        yield "polygons", i, poly.inclusion, point_in_polygon((e, n), pts)  # type: ignore[arg-type]
+    for i, c in enumerate(fence.circles):
+        ctr = horizontal_to_enu(frame, c.center, home)
+        if ctr is None:
+            continue
+        yield "circles", i, c.inclusion, math.hypot(e - ctr[0], n - ctr[1]) <= c.radius_m
 
 
 def offset_to_enu(mission: Mission, delta: Vec3) -> Vec3:
@@ -470,6 +660,7 @@ class _Loader:
             start=top.start,
             defaults=top.defaults,
             geofence=top.geofence,
+            rally=top.rally,
             source=self.file,
         )
         # semantic checks run on whatever parsed, so that every error is listed at once
@@ -584,6 +775,9 @@ class _Loader:
                 continue
             item, node, params, kp = entry
             kind = KIND_OF[type(item)]
+            if isinstance(item, Command):
+                self.check_command(m, item, params, kp)
+                continue
             if on_ground and kind != "takeoff":
                 where = (
                     "the vehicle starts on the ground"
@@ -642,8 +836,54 @@ class _Loader:
                 continue
             for p, alt, vn, vkp in targets:
                 if p is not None or alt == alt:  # alt known (not NaN)
-                    self.check_position(fence, p, alt, vn, vkp)
+                    self.check_position(m, fence, p, alt, vn, vkp)
                 cur = p
+        self.check_fence_and_rally(m, root)
+
+    def check_command(self, m: Mission, item: Command, params: yaml.Node, kp: str) -> None:
+        pn = _value_node(params, "params")
+        name = f"{item.name} ({item.id})"
+
+        def at(k: int) -> yaml.Node | None:
+            if isinstance(pn, yaml.SequenceNode) and k < len(pn.value):
+                return pn.value[k]
+            return pn or params
+
+        p1 = item.params[0]
+        if item.id == MAV_CMD_NAV_DELAY and (p1 is None or p1 < 0):
+            self.err(at(0), f"{kp}.params[0]", f"{name}: a delay [s] >= 0 is required; the "
+                     "time-of-day form (param1 = -1) is not supported")  # fmt: skip
+        if item.id == MAV_CMD_DO_SET_ROI and p1 not in (0, 1, 2, 3):
+            self.err(at(0), f"{kp}.params[0]", f"{name}: ROI mode {p1}; expected 0 (none), "
+                     "1 (next waypoint), 2 (waypoint index) or 3 (location)")  # fmt: skip
+        if item.has_position:
+            pos = item.params[4:7]
+            if any(v is None for v in pos):
+                self.err(at(4), f"{kp}.params", f"{name}: params 5..7 must be a location, got "
+                         f"{list(pos)}")  # fmt: skip
+            else:
+                self.resolve_node(m, pos, at(4), f"{kp}.params[4]")  # type: ignore[arg-type]
+
+    def check_fence_and_rally(self, m: Mission, root: yaml.Node) -> None:
+        gnode = _value_node(root, "geofence")
+        g = m.geofence
+        if g is not None and m.frame == "global":
+            for key, areas in (("polygons", g.polygons), ("circles", g.circles)):
+                an = _value_node(gnode, key)
+                for i, area in enumerate(areas):
+                    node_i = an.value[i] if isinstance(an, yaml.SequenceNode) else an
+                    pts = area.points if isinstance(area, FencePolygon) else (area.center,)
+                    for lat, lon in pts:
+                        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                            self.err(node_i, f"geofence.{key}[{i}]", f"latitude/longitude "
+                                     f"({lat:g}, {lon:g}) out of range")  # fmt: skip
+                            break
+        rn = _value_node(root, "rally")
+        for i, pt in enumerate(m.rally):
+            vn = rn.value[i] if isinstance(rn, yaml.SequenceNode) else rn
+            p, alt, vn, vkp = self.resolve_node(m, pt, vn, f"rally[{i}]")
+            if alt == alt and alt < 0.0:
+                self.err(vn, vkp, f"altitude {alt:g} m is below home; expected at least 0 m")
 
     def resolve(self, m: Mission, pos: Vec3, params: yaml.Node, key: str, kp: str):
         return self.resolve_node(m, pos, _value_node(params, key), f"{kp}.{key}")
@@ -664,7 +904,13 @@ class _Loader:
         return (p, alt, vn, vkp)
 
     def check_position(
-        self, fence: Geofence | None, p: Vec3 | None, alt: float, vn: yaml.Node | None, vkp: str
+        self,
+        m: Mission,
+        fence: Geofence | None,
+        p: Vec3 | None,
+        alt: float,
+        vn: yaml.Node | None,
+        vkp: str,
     ) -> None:
         if alt < 0.0:
             self.err(vn, vkp, f"altitude {alt:g} m is below home; expected at least 0 m")
@@ -678,7 +924,9 @@ class _Loader:
                 f"{fence.max_altitude_m:g} m",
             )
         if p is not None:
-            why = fence.horizontal_violation(p[0], p[1])
+            why = fence.horizontal_violation(p[0], p[1]) or area_violation(
+                m.frame, fence, p[0], p[1], m.home
+            )
             if why:
                 self.err(vn, vkp, f"waypoint outside the geofence: {why}")
 
