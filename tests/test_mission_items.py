@@ -281,35 +281,35 @@ def test_qgc_import_handwritten_plan(tmp_path, capsys):
 @pytest.mark.parametrize(
     "mutate, key_path, message",
     [
-        (lambda p: p.update(fileType="Mission"), "fileType", "expected 'Plan', got 'Mission'"),
+        (lambda p: p.update(fileType="Other"), "fileType", "expected 'Plan', got 'Other'"),
         (lambda p: p["mission"].update(plannedHomePosition=[1, 2]),
-         "mission.plannedHomePosition", "expected [lat_deg, lon_deg, alt_m]"),
+         "mission.plannedHomePosition", "expected [lat_deg, lon_deg, alt_m] (alt_m may be null)"),
         (lambda p: p["mission"]["items"][0].update(frame=1), "mission.items[0].frame",
-         "unsupported frame 1; expected one of [0, 2, 3, 5, 6]"),
+         "item 0 (NAV_TAKEOFF 22): unsupported frame 1; expected one of [0, 2, 3, 5, 6]"),
         (lambda p: p["mission"]["items"][0].update(params=[0, 0]), "mission.items[0].params",
-         "expected a list of 7 values (null for NaN)"),
+         "item 0 (NAV_TAKEOFF 22): expected a list of 7 values (null for NaN)"),
         (lambda p: p["mission"]["items"][0]["params"].__setitem__(2, "x"),
-         "mission.items[0].params[2]", "expected a number or null, got 'x'"),
+         "mission.items[0].params[2]",
+         "item 0 (NAV_TAKEOFF 22): expected a number or null, got 'x'"),
         (lambda p: p["mission"]["items"][1].pop("TransectStyleComplexItem"), "mission.items[1]",
          "complex item 'survey' has no TransectStyleComplexItem.Items to expand"),
         (lambda p: p["mission"]["items"][2].update(type="Other"), "mission.items[2].type",
          "expected 'SimpleItem' or 'ComplexItem', got 'Other'"),
-        (lambda p: p["mission"]["items"][2].update(command=31), "mission.items",
-         "item 3: command 31 is not supported"),
-        (lambda p: p["mission"].update(hoverSpeed=9), "items[1].goto.speed_m_s", None),
+        (lambda p: p["mission"].update(hoverSpeed=9), "mission.hoverSpeed",
+         "hoverSpeed: speed 9 m/s is above the maximum; expected at most 5 m/s"),
     ],
 )  # fmt: skip
 def test_qgc_import_errors(mutate, key_path, message):
+    """Each problem is located at the offending value (the corpus covers many more)."""
     plan = json.loads(json.dumps(QGC_PLAN))
     mutate(plan)
+    text = json.dumps(plan, indent=2)
     with pytest.raises(ConfigError) as info:
-        plan_text_to_yaml(json.dumps(plan), "bad.plan")
+        plan_text_to_yaml(text, "bad.plan")
     issues = info.value.issues
-    if message is None:  # our validator runs on the import: 9 m/s is above 5 m/s
-        assert any("above the maximum" in i.message for i in issues), issues
-        assert issues[0].file == "bad.plan (imported)"
-        return
-    assert [(i.file, i.key_path, i.message) for i in issues] == [("bad.plan", key_path, message)]
+    got = [(i.file, i.key_path, i.message) for i in issues]
+    assert got[:1] == [("bad.plan", key_path, message)]
+    assert (issues[0].line, issues[0].column) != (1, 1)
 
 
 def test_qgc_import_unreadable():

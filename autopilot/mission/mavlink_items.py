@@ -19,7 +19,21 @@ item 0         DO_CHANGE_SPEED(ground speed, ``defaults.cruise_speed_m_s``), MAV
 ``hover``      NAV_WAYPOINT at the current position, param1 = ``duration_s``
 ``land``       NAV_LAND at the current horizontal position, z = 0
 ``rtl``        [DO_CHANGE_SPEED] NAV_RETURN_TO_LAUNCH, MAV_FRAME_MISSION (no position)
+``command``    the command verbatim: MAV_FRAME_MISSION with params 5..7 as x, y, z, or
+               (DO_SET_ROI_LOCATION, DO_SET_ROI mode 3) GLOBAL_RELATIVE_ALT_INT at the
+               location
 =============  ===========================================================================
+
+Fences (MAV_MISSION_TYPE_FENCE, :func:`fence_to_items`): each polygon as its vertices,
+NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) / _EXCLUSION (5002) with param1 = vertex count;
+each circle as NAV_FENCE_CIRCLE_INCLUSION (5003) / _EXCLUSION (5004) with param1 =
+radius [m]; all in MAV_FRAME_GLOBAL_INT (PX4 stores and returns them so). Rally points
+(MAV_MISSION_TYPE_RALLY, :func:`rally_to_items`): NAV_RALLY_POINT (5100) in
+GLOBAL_RELATIVE_ALT_INT, z = altitude above home.
+
+DO_CHANGE_SPEED is not a pass-through item: it IS our speed. On decoding, its ground
+speed (param2 > 0) becomes the ``speed_m_s`` of the following moves (and the first one
+``defaults.cruise_speed_m_s``), so the offboard reference flies the speed PX4 would.
 
 Navigation items with a position use MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: ``x``/``y`` are
 latitude/longitude in 1e-7 deg, ``z`` the altitude [m] above home. Local positions are
@@ -39,7 +53,12 @@ from dataclasses import dataclass, replace
 
 from autopilot import frames
 from autopilot.mission.schema import (
+    PASS_THROUGH,
+    Command,
     Defaults,
+    FenceCircle,
+    FencePolygon,
+    Geofence,
     Goto,
     Home,
     Hover,
@@ -68,7 +87,32 @@ MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
+MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION = 5003
+MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
+MAV_CMD_NAV_RALLY_POINT = 5100
 MAV_MISSION_TYPE_MISSION = 0
+MAV_MISSION_TYPE_FENCE = 1
+MAV_MISSION_TYPE_RALLY = 2
+MAV_MISSION_TYPE_ALL = 255
+MISSION_TYPE_NAMES = {0: "mission", 1: "fence", 2: "rally"}
+
+#: What PX4 v1.14.3's mission manager (``MavlinkMissionManager::parse_mavlink_mission_item``)
+#: accepts, per frame. Global frames 0/3 (and 5/6 in MISSION_ITEM_INT): these commands,
+#: any other -> MAV_MISSION_UNSUPPORTED. MAV_FRAME_MISSION: the second set, any other ->
+#: UNSUPPORTED. Any other frame (LOCAL_*, terrain 10/11, ...) -> UNSUPPORTED_FRAME.
+#: Checked against the bundled SITL (e.g. RTL in frame 6 -> UNSUPPORTED, DO_GRIPPER in
+#: frame 2 -> ACCEPTED, terrain frame 11 -> UNSUPPORTED_FRAME).
+PX4_GLOBAL_FRAME_COMMANDS = frozenset(
+    {16, 17, 19, 21, 22, 31, 80, 201, 195, 84, 85, 4501, 5000, 5001, 5002, 5003, 5004, 5100}
+)
+PX4_MISSION_FRAME_COMMANDS = frozenset(
+    {177, 80, 201, 42600, 211, 178, 179, 183, 189, 2003, 203, 204, 205, 1000, 532, 1001,
+     2000, 2001, 2500, 2501, 200, 206, 260, 214, 530, 531, 3000, 93, 20, 196, 197, 112, 114}
+)  # fmt: skip
+PX4_ACCEPTED_FRAMES = frozenset({0, 2, 3, 5, 6})
+FENCE_COMMANDS = frozenset({5001, 5002, 5003, 5004, 5000})
 
 #: Commands this module writes and reads back.
 NAV_COMMANDS = (
@@ -291,9 +335,154 @@ def mission_to_items(
             change_speed(item.speed_m_s)
             out.append(dict(frame=MAV_FRAME_MISSION, command=MAV_CMD_NAV_RETURN_TO_LAUNCH))
             cur = (0.0, 0.0, 0.0)
+        elif isinstance(item, Command):
+            out.append(_command_fields(item, pos, geo))
     return tuple(
         MissionItemInt(seq=i, current=1 if i == 0 else 0, **fields) for i, fields in enumerate(out)
     )
+
+
+def _nan(v: float | None) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _command_fields(item: Command, pos, geo) -> dict:
+    pr = [_nan(v) for v in item.params]
+    fields = dict(
+        command=item.id, param1=f32(pr[0]), param2=f32(pr[1]), param3=f32(pr[2]), param4=f32(pr[3])
+    )
+    if item.has_position:
+        x, y, z = geo(pos(tuple(pr[4:7])))
+        return dict(fields, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=x, y=y, z=z)
+    x = int(round(pr[4])) if math.isfinite(pr[4]) else 0
+    y = int(round(pr[5])) if math.isfinite(pr[5]) else 0
+    return dict(fields, frame=MAV_FRAME_MISSION, x=x, y=y, z=f32(pr[6]))
+
+
+def fence_to_items(mission: Mission, home: Home | None = None) -> tuple[MissionItemInt, ...]:
+    """The mission's polygon and circle fences as MAV_MISSION_TYPE_FENCE items.
+
+    Local-frame vertices are placed around ``home`` (default ``mission.home``). The
+    radius / box / maximum altitude are not sent (PX4 has GF_MAX_HOR_DIST /
+    GF_MAX_VER_DIST parameters for those, which this tool does not set).
+    """
+    g = mission.geofence
+    if g is None or not (g.polygons or g.circles):
+        return ()
+    h = home or mission.home
+
+    def latlon(pt: tuple[float, float]) -> tuple[int, int]:
+        if mission.frame == "global":
+            return _deg_e7(pt[0]), _deg_e7(pt[1])
+        if h is None:
+            raise ValueError("local-frame fences need a home to be placed on Earth")
+        e, n = (pt[0], pt[1]) if mission.frame == "local_enu" else (pt[1], pt[0])
+        lat, lon, _ = frames.ned_to_geodetic((n, e, 0.0), h.lat_deg, h.lon_deg, 0.0)
+        return _deg_e7(lat), _deg_e7(lon)
+
+    out: list[dict] = []
+    for poly in g.polygons:
+        cmd = (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if poly.inclusion
+               else MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)  # fmt: skip
+        for v in poly.points:
+            x, y = latlon(v)
+            out.append(dict(command=cmd, param1=float(len(poly.points)), x=x, y=y))
+    for c in g.circles:
+        cmd = (
+            MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+            if c.inclusion
+            else MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+        )
+        x, y = latlon(c.center)
+        out.append(dict(command=cmd, param1=f32(c.radius_m), x=x, y=y))
+    return tuple(
+        MissionItemInt(seq=i, frame=MAV_FRAME_GLOBAL_INT, current=1 if i == 0 else 0,
+                       autocontinue=0, mission_type=MAV_MISSION_TYPE_FENCE, **f)
+        for i, f in enumerate(out)
+    )  # fmt: skip
+
+
+def rally_to_items(mission: Mission, home: Home | None = None) -> tuple[MissionItemInt, ...]:
+    """The mission's rally points as MAV_MISSION_TYPE_RALLY items (NAV_RALLY_POINT)."""
+    if not mission.rally:
+        return ()
+    h = home or mission.home
+    out = []
+    for i, pt in enumerate(mission.rally):
+        if mission.frame == "global":
+            x, y, z = _deg_e7(pt[0]), _deg_e7(pt[1]), f32(pt[2])
+        else:
+            if h is None:
+                raise ValueError("local-frame rally points need a home to be placed on Earth")
+            p = position_to_enu(mission, pt, h)
+            assert p is not None
+            lat, lon, _ = frames.ned_to_geodetic(frames.enu_to_ned(p), h.lat_deg, h.lon_deg, 0.0)
+            x, y, z = _deg_e7(lat), _deg_e7(lon), f32(p[2])
+        out.append(
+            MissionItemInt(seq=i, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                           command=MAV_CMD_NAV_RALLY_POINT, current=1 if i == 0 else 0,
+                           autocontinue=0, x=x, y=y, z=z, mission_type=MAV_MISSION_TYPE_RALLY)
+        )  # fmt: skip
+    return tuple(out)
+
+
+def items_to_fence(
+    items: list[MissionItemInt] | tuple[MissionItemInt, ...],
+) -> tuple[tuple[FencePolygon, ...], tuple[FenceCircle, ...]]:
+    """FENCE items -> (polygons, circles) in the ``global`` frame; raises :class:`ItemsError`.
+
+    Consecutive vertices of one kind form a polygon of param1 vertices (PX4's encoding).
+    """
+    polys: list[FencePolygon] = []
+    circles: list[FenceCircle] = []
+    i = 0
+    items = list(items)
+    while i < len(items):
+        it = items[i]
+        if it.command in (5001, 5002):
+            n = int(round(it.param1))
+            group = items[i : i + n]
+            if n < 3 or len(group) < n or any(g.command != it.command for g in group):
+                raise ItemsError(
+                    f"fence item {it.seq}: polygon of {n} vertices is not followed by "
+                    f"{n} vertices of the same kind"
+                )
+            pts = tuple((g.x / 1e7, g.y / 1e7) for g in group)
+            polys.append(FencePolygon(inclusion=it.command == 5001, points=pts))
+            i += n
+        elif it.command in (5003, 5004):
+            circles.append(FenceCircle(it.command == 5003, (it.x / 1e7, it.y / 1e7),
+                                       f32_shortest(it.param1)))  # fmt: skip
+            i += 1
+        else:
+            raise ItemsError(f"fence item {it.seq}: command {it.command} is not a fence")
+    return tuple(polys), tuple(circles)
+
+
+def items_to_rally(
+    items: list[MissionItemInt] | tuple[MissionItemInt, ...],
+) -> tuple[tuple[float, float, float], ...]:
+    """RALLY items -> (lat_deg, lon_deg, alt_m) points (z as the vehicle reports it)."""
+    out = []
+    for it in items:
+        if it.command != MAV_CMD_NAV_RALLY_POINT:
+            raise ItemsError(f"rally item {it.seq}: command {it.command} is not a rally point")
+        out.append((it.x / 1e7, it.y / 1e7, f32_shortest(it.z)))
+    return tuple(out)
+
+
+def with_fence_and_rally(
+    mission: Mission,
+    polygons: tuple[FencePolygon, ...],
+    circles: tuple[FenceCircle, ...],
+    rally: tuple[tuple[float, float, float], ...],
+) -> Mission:
+    """``mission`` (``global`` frame) with these fences and rally points added."""
+    g = mission.geofence
+    if polygons or circles:
+        g = (replace(g, polygons=polygons, circles=circles) if g is not None
+             else Geofence(polygons=polygons, circles=circles))  # fmt: skip
+    return replace(mission, geofence=g, rally=rally)
 
 
 def _heading_deg(yaw_enu_rad: float) -> float:
@@ -312,6 +501,7 @@ def items_to_mission(
     frame: str = "global",
     name: str = "downloaded",
     cruise_speed_m_s: float | None = None,
+    origins: list[int] | None = None,
 ) -> Mission:
     """Decode MISSION_ITEM_INT records into a :class:`Mission` (see module docstring).
 
@@ -327,6 +517,9 @@ def items_to_mission(
         Mission name.
     cruise_speed_m_s : float | None
         Cruise speed [m/s] if the items set none (no DO_CHANGE_SPEED); default 1 m/s.
+    origins : list[int] | None
+        If given, filled with the ``seq`` of the item each mission item came from (one
+        entry per ``Mission.items`` entry), so that callers can locate problems.
 
     Raises
     ------
@@ -378,8 +571,20 @@ def items_to_mission(
             return None
         return _heading_to_frame(frame, f32_shortest(p4))
 
+    n_out = 0
+
+    def note(seq: int) -> None:
+        nonlocal n_out
+        if origins is not None:
+            origins.extend([seq] * (len(out) - n_out))
+        n_out = len(out)
+
     for it in items:
+        note(it.seq - 1 if it.seq else 0)
         cmd = it.command
+        if cmd in PASS_THROUGH:
+            out.append(_decode_command(it, home, to_frame))
+            continue
         if cmd in DO_COMMANDS:
             if it.frame != MAV_FRAME_MISSION and it.frame not in _GLOBAL_FRAMES:
                 raise ItemsError(f"item {it.seq}: unsupported frame {it.frame} for DO command")
@@ -435,6 +640,7 @@ def items_to_mission(
                 )
             out.append(Land())
             cur_alt = 0.0
+    note(items[-1].seq if items else 0)
     if first_yaw is not None:
         defaults = replace(defaults, yaw_deg=first_yaw)
     return Mission(
@@ -451,6 +657,38 @@ def items_to_mission(
 
 
 _GLOBAL_FRAMES = (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_INT)
+
+
+def _decode_command(it: MissionItemInt, home: Home | None, to_frame) -> Command:
+    """A pass-through item -> :class:`Command` (see :func:`_command_fields`)."""
+    name = f"command {it.command}"
+    p14 = [it.param1, it.param2, it.param3, it.param4]
+    probe = Command(id=it.command, params=(*[_opt(v) for v in p14], 0.0, 0.0, 0.0))
+    if probe.has_position:
+        if it.frame not in _GLOBAL_FRAMES:
+            raise ItemsError(
+                f"item {it.seq}: {name} with a location needs a global frame "
+                f"(0, 3, 5 or 6), got frame {it.frame}"
+            )
+        alt = f32_shortest(it.z)
+        if it.frame == MAV_FRAME_GLOBAL_INT:
+            if home is None or home.alt_m is None:
+                raise ItemsError(f"item {it.seq}: AMSL altitude (frame {it.frame}) needs the "
+                                 "home altitude")  # fmt: skip
+            alt -= home.alt_m
+        p57 = tuple(float(v) for v in to_frame(it.x / 1e7, it.y / 1e7, alt))
+    else:
+        if it.frame != MAV_FRAME_MISSION:
+            raise ItemsError(
+                f"item {it.seq}: {name} must be in MAV_FRAME_MISSION (2), got frame "
+                f"{it.frame} (PX4 answers MAV_MISSION_UNSUPPORTED)"
+            )
+        p57 = (float(it.x), float(it.y), _opt(it.z))
+    return Command(id=it.command, params=(*[_opt(v) for v in p14], *p57))  # type: ignore[arg-type]
+
+
+def _opt(v: float) -> float | None:
+    return f32_shortest(v) if math.isfinite(v) else None
 
 
 def _moved(a: tuple[float, float], b: tuple[float, float]) -> bool:
@@ -509,9 +747,8 @@ def mission_to_yaml(mission: Mission) -> str:
     ]
     if mission.home is not None:
         h = mission.home
-        lines.append(
-            f"home: {{lat_deg: {_n(h.lat_deg)}, lon_deg: {_n(h.lon_deg)}, alt_m: {_n(h.alt_m)}}}"
-        )
+        alt = "null" if h.alt_m is None else _n(h.alt_m)
+        lines.append(f"home: {{lat_deg: {_n(h.lat_deg)}, lon_deg: {_n(h.lon_deg)}, alt_m: {alt}}}")
     lines.append(f"start: {mission.start}")
     d = mission.defaults
     lines.append("defaults:")
@@ -530,7 +767,8 @@ def mission_to_yaml(mission: Mission) -> str:
     g = mission.geofence
     if g is not None:
         lines.append("geofence:")
-        lines.append(f"  max_altitude_m: {_n(g.max_altitude_m)}")
+        if math.isfinite(g.max_altitude_m):
+            lines.append(f"  max_altitude_m: {_n(g.max_altitude_m)}")
         if g.radius_m is not None:
             lines.append(f"  radius_m: {_n(g.radius_m)}")
         if g.box is not None:
@@ -538,6 +776,22 @@ def mission_to_yaml(mission: Mission) -> str:
             lines.append(
                 f"  box: {{east_m: [{_n(e[0])}, {_n(e[1])}], north_m: [{_n(n[0])}, {_n(n[1])}]}}"
             )
+        if g.polygons:
+            lines.append("  polygons:")
+            for poly in g.polygons:
+                pts = ", ".join(_vec(v) for v in poly.points)
+                lines.append(f"    - {{inclusion: {_n(poly.inclusion)}, points: [{pts}]}}")
+        if g.circles:
+            lines.append("  circles:")
+            for c in g.circles:
+                lines.append(
+                    f"    - {{inclusion: {_n(c.inclusion)}, center: {_vec(c.center)}, "
+                    f"radius_m: {_n(c.radius_m)}}}"
+                )
+    if mission.rally:
+        lines.append("rally:")
+        for pt in mission.rally:
+            lines.append(f"  - {_vec(pt)}")
     lines.append("items:")
     for item in mission.items:
         lines.append("  " + _item_yaml(item))
@@ -548,6 +802,8 @@ def _item_yaml(item) -> str:
     from autopilot.mission.schema import KIND_OF
 
     kind = KIND_OF[type(item)]
+    if isinstance(item, Command):
+        return f"- command: {{id: {item.id}, params: {_vec(item.params)}}}  # {item.name}"
     fields = []
     for name in item.__dataclass_fields__:
         v = getattr(item, name)
@@ -570,7 +826,9 @@ def _vec(v) -> str:
     return "[" + ", ".join(_n(x) for x in v) + "]"
 
 
-def _n(v: float) -> str:
+def _n(v: float | None) -> str:
+    if v is None:
+        return "null"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):

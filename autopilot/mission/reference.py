@@ -25,6 +25,8 @@ Timeline, item by item (positions converted from the mission frame to ENU throug
 * ``hover``: hold the current position and yaw for ``duration_s``.
 * ``land``: vertical min-jerk descent to altitude 0 at ``defaults.land_speed_m_s``.
 * ``rtl``: horizontal min-jerk move to above home at cruise speed, then ``land``.
+* ``command``: nothing (the vehicle acts on it: camera, gripper, ROI), except
+  NAV_DELAY, a hold of ``params[0]`` seconds.
 
 After the last item the reference holds the final position. Yaw is kept continuous
 (unwrapped): a target heading is reached along the shortest turn.
@@ -56,6 +58,8 @@ from dataclasses import dataclass
 
 from autopilot import frames
 from autopilot.mission.schema import (
+    MAV_CMD_NAV_DELAY,
+    Command,
     Goto,
     Home,
     Hover,
@@ -211,6 +215,10 @@ class MissionReference:
             elif isinstance(item, Land):
                 v = item.speed_m_s or d.land_speed_m_s
                 t, p, yaw = self._min_jerk(t, p, (p[0], p[1], 0.0), yaw, yaw, v, idx)
+            elif isinstance(item, Command):
+                # passed through to the vehicle; only NAV_DELAY takes time (a hold)
+                if item.id == MAV_CMD_NAV_DELAY:
+                    t = self._hold(t, p, yaw, max(0.0, item.params[0] or 0.0), idx)
             elif isinstance(item, Rtl):
                 v = item.speed_m_s or d.cruise_speed_m_s
                 t, p, yaw = self._min_jerk(t, p, (0.0, 0.0, p[2]), yaw, yaw, v, idx)

@@ -924,11 +924,12 @@ class _Loader:
                 f"{fence.max_altitude_m:g} m",
             )
         if p is not None:
-            why = fence.horizontal_violation(p[0], p[1]) or area_violation(
-                m.frame, fence, p[0], p[1], m.home
-            )
+            why = fence.horizontal_violation(p[0], p[1])
             if why:
                 self.err(vn, vkp, f"waypoint outside the geofence: {why}")
+            why = area_violation(m.frame, fence, p[0], p[1], m.home)
+            if why:
+                self.err(vn, vkp, f"waypoint {why}")
 
 
 _EMPTY = "mission has no items; expected at least one (e.g. '- takeoff: {altitude_m: 2}')"
