@@ -149,10 +149,18 @@ def test_unsupported_frame_command_and_nan_abort_upload():
     items = _items()
     for bad, result in (
         (dict(frame=m.MAV_FRAME_LOCAL_NED), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        # PX4 v1.14.3: a DO command in a global frame is UNSUPPORTED (not _FRAME), and so is
+        # RTL in a global frame; a terrain frame is UNSUPPORTED_FRAME (bundled SITL)
         (
             dict(frame=m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, seq=0, command=178),
-            m.MAV_MISSION_UNSUPPORTED_FRAME,
+            m.MAV_MISSION_UNSUPPORTED,
         ),
+        (dict(frame=m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=20), m.MAV_MISSION_UNSUPPORTED),
+        (dict(frame=m.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (dict(frame=m.MAV_FRAME_GLOBAL_TERRAIN_ALT), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (dict(command=5100), m.MAV_MISSION_ERROR),  # a rally point in a MISSION upload
+        (dict(frame=2, command=201, param1=3.0), m.MAV_MISSION_INVALID_PARAM1),
+        (dict(frame=6, command=201, param1=1.0), m.MAV_MISSION_INVALID_PARAM1),
         (dict(command=m.MAV_CMD_NAV_SPLINE_WAYPOINT), m.MAV_MISSION_UNSUPPORTED),
         (dict(z=math.nan), m.MAV_MISSION_INVALID_PARAM7),
         (dict(x=950_000_000), m.MAV_MISSION_INVALID_PARAM5_X),
@@ -170,17 +178,103 @@ def test_unsupported_frame_command_and_nan_abort_upload():
         assert s.items == items and not s.busy
 
 
-def test_fence_and_rally_rejected_unsupported():
+def _upload_typed(s: MissionServer, items, mtype, t=0.0, src=GCS):
+    out = s.handle(m.MAVLink_mission_count_message(1, 1, len(items), mtype), t, src)
+    for it in items:
+        req = _one(out, "MISSION_REQUEST_INT")
+        assert req.seq == it.seq and req.mission_type == mtype
+        t += 0.01
+        out = s.handle(_item_msg(it, mission_type=mtype), t, src)
+    return _one(out, "MISSION_ACK"), t
+
+
+def _download_typed(s: MissionServer, mtype, t=10.0, src=GCS):
+    cnt = _one(s.handle(m.MAVLink_mission_request_list_message(1, 1, mtype), t, src),
+               "MISSION_COUNT")  # fmt: skip
+    assert cnt.mission_type == mtype
+    got = []
+    for seq in range(cnt.count):
+        got.append(_one(s.handle(m.MAVLink_mission_request_int_message(1, 1, seq, mtype), t, src),
+                        "MISSION_ITEM_INT"))  # fmt: skip
+    s.handle(m.MAVLink_mission_ack_message(1, 1, 0, mtype), t, src)
+    return got
+
+
+def _geo(seq, cmd, p1, lat, lon, frame=6, z=0.0):
+    return MissionItemInt(seq, frame, cmd, 0, 1, p1, 0.0, 0.0, 0.0, lat, lon, z)
+
+
+_TRI = ((0, 0), (1000, 0), (0, 1000))
+FENCE = [_geo(i, 5001, 3.0, 473977000 + d, 85456000 + e) for i, (d, e) in enumerate(_TRI)]
+FENCE.append(_geo(3, 5004, 25.0, 473978000, 85457000))
+
+
+def test_fence_and_rally_stored_per_type_as_px4():
+    """Observed on PX4 v1.14.3 SITL: FENCE / RALLY items come back in frame 5, autocontinue 0,
+    current 1 on item 0; rally items as NAV_RALLY_POINT; each type cleared on its own."""
     s = MissionServer()
-    for mt in (m.MAV_MISSION_TYPE_FENCE, m.MAV_MISSION_TYPE_RALLY):
-        for msg in (
-            m.MAVLink_mission_count_message(1, 1, 3, mt),
-            m.MAVLink_mission_request_list_message(1, 1, mt),
-            m.MAVLink_mission_clear_all_message(1, 1, mt),
-        ):
-            ack = _one(s.handle(msg, 0.0, GCS), "MISSION_ACK")
-            assert ack.type == m.MAV_MISSION_UNSUPPORTED and ack.mission_type == mt
-    assert not s.busy
+    _upload(s, _items())
+    gen = s.generation
+    ack, _ = _upload_typed(s, FENCE, m.MAV_MISSION_TYPE_FENCE)
+    assert (ack.type, ack.mission_type) == (m.MAV_MISSION_ACCEPTED, m.MAV_MISSION_TYPE_FENCE)
+    rally = [_geo(0, 5100, 0.0, 473979000, 85456000, frame=3, z=15.0)]
+    ack, _ = _upload_typed(s, rally, m.MAV_MISSION_TYPE_RALLY)
+    assert ack.type == m.MAV_MISSION_ACCEPTED and s.generation == gen  # mission untouched
+    assert s.items == _items() and len(s.fence_items) == 4 and len(s.rally_items) == 1
+    fence = _download_typed(s, m.MAV_MISSION_TYPE_FENCE)
+    assert [(f.frame, f.command, f.param1, f.current, f.autocontinue) for f in fence] == [
+        (5, 5001, 3.0, 1, 0), (5, 5001, 3.0, 0, 0), (5, 5001, 3.0, 0, 0), (5, 5004, 25.0, 0, 0)
+    ]  # fmt: skip
+    assert [(f.x, f.y) for f in fence] == [(it.x, it.y) for it in FENCE]
+    (r,) = _download_typed(s, m.MAV_MISSION_TYPE_RALLY)
+    assert (r.frame, r.command, r.x, r.y, r.z) == (5, 5100, 473979000, 85456000, 15.0)
+    ack = _one(s.handle(m.MAVLink_mission_clear_all_message(1, 1, 2), 20.0, GCS), "MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (0, 2)
+    assert s.rally_items == () and len(s.fence_items) == 4 and s.items == _items()
+    ack = _one(s.handle(m.MAVLink_mission_clear_all_message(1, 1, 255), 21.0, GCS), "MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (0, 255)
+    assert s.items == s.fence_items == s.rally_items == ()
+
+
+def test_fence_item_in_mission_frame_unsupported_and_timeout_keeps_fence():
+    s = MissionServer()
+    _upload_typed(s, FENCE, m.MAV_MISSION_TYPE_FENCE)
+    s.handle(m.MAVLink_mission_count_message(1, 1, 1, 1), 5.0, GCS)
+    bad = _item_msg(FENCE[3], seq=0, frame=2, mission_type=1)
+    ack = _one(s.handle(bad, 5.1, GCS), "MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (m.MAV_MISSION_UNSUPPORTED, 1)
+    s.handle(m.MAVLink_mission_count_message(1, 1, 2, 1), 6.0, GCS)
+    s.handle(_item_msg(FENCE[3], seq=0, mission_type=1), 6.1, GCS)
+    retry = _one(s.tick(6.4), "MISSION_REQUEST_INT")
+    assert (retry.seq, retry.mission_type) == (1, 1)
+    ack = _one(s.tick(11.2), "MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (m.MAV_MISSION_OPERATION_CANCELLED, 1)
+    assert len(s.fence_items) == 4
+
+
+def test_frames_0_3_stored_as_int_frames_and_pass_through_commands_accepted():
+    """PX4 takes frames 0/3 in MISSION_ITEM_INT and returns them as 5/6; DO_GRIPPER, camera,
+    ROI and NAV_DELAY items are accepted in the frames PX4 accepts them in."""
+    s = MissionServer()
+    base = _items()
+    extra = [
+        MissionItemInt(0, 3, 22, 1, 1, 0, 0, 0, math.nan, 473977420, 85455940, 5.0),
+        MissionItemInt(1, 0, 16, 0, 1, 0, 0, 0, 0, 473978000, 85455940, 493.0),
+        MissionItemInt(2, 2, 211, 0, 1, 1, 0, 0, 0, 0, 0, 0.0),
+        MissionItemInt(3, 2, 203, 0, 1, 0, 0, 0, 0, 1, 0, math.nan),
+        MissionItemInt(4, 6, 195, 0, 1, 0, 0, 0, 0, 473978000, 85456000, 2.0),
+        MissionItemInt(5, 6, 201, 0, 1, 3, 0, 0, 0, 473978000, 85456000, 2.0),
+        MissionItemInt(6, 2, 93, 0, 1, 4, -1, -1, -1, 0, 0, 0.0),
+        MissionItemInt(7, 2, 206, 0, 1, 8, 0, 1, 0, 0, 0, 0.0),
+        MissionItemInt(8, 2, 2000, 0, 1, 0, 2, 0, 0, 0, 0, 0.0),
+        MissionItemInt(9, 2, 20, 0, 1, 0, 0, 0, 0, 0, 0, 0.0),
+    ]
+    assert base
+    ack, _ = _upload(s, extra)
+    assert ack.type == m.MAV_MISSION_ACCEPTED
+    assert [it.frame for it in s.items] == [6, 5, 2, 2, 6, 6, 2, 2, 2, 2]
+    got = _download_typed(s, 0)
+    assert got[3].x == 1 and math.isnan(got[3].z)
 
 
 def test_clear_all_and_count_zero():

@@ -11,6 +11,7 @@ API for the virtual Pixhawk runner (``sitl_plant/vehicle/runner.py``)::
     for out in server.handle(msg, now_s): send(out)     # every received message
     for out in server.tick(now_s): send(out)            # periodically (>= 20 Hz)
     server.items          # tuple[MissionItemInt, ...]: the accepted mission (never partial)
+    server.fence_items, server.rally_items   # the stored FENCE / RALLY lists (PX4's form)
     server.generation     # +1 every time the stored mission changes (upload or clear)
     server.current_seq    # current item index (0 after an upload; set_current() moves it)
     server.set_current(seq) -> bool   # e.g. for MAV_CMD_DO_SET_MISSION_CURRENT / progress
@@ -42,44 +43,64 @@ PX4 behaviour reproduced:
 * legacy messages are ANSWERED, not rejected: a legacy MISSION_REQUEST gets a legacy
   MISSION_ITEM (float lat/lon in degrees, the non-INT variant of the frame), and a legacy
   MISSION_ITEM received during an upload is accepted as the equivalent INT item;
-* frames: navigation items with a position must be MAV_FRAME_GLOBAL_INT (5) or
-  GLOBAL_RELATIVE_ALT_INT (6); NAV_RETURN_TO_LAUNCH may also be MAV_FRAME_MISSION (2);
-  DO items must be MAV_FRAME_MISSION. Anything else: ACK(UNSUPPORTED_FRAME) and abort;
-  commands outside :data:`SUPPORTED_COMMANDS`: ACK(UNSUPPORTED) and abort; a NaN
-  altitude: ACK(INVALID_PARAM7);
-* mission_type FENCE and RALLY are not supported: every request for them gets
-  MISSION_ACK(MAV_MISSION_UNSUPPORTED) with that mission_type; ALL in CLEAR_ALL clears
-  the mission.
+* mission types MISSION (0), FENCE (1) and RALLY (2) are stored separately, uploaded,
+  downloaded and cleared per type (CLEAR_ALL with MAV_MISSION_TYPE_ALL clears all three),
+  every request / ACK carrying the transfer's mission_type. Fence and rally items are
+  stored as PX4 stores them: downloaded in MAV_FRAME_GLOBAL_INT (5), autocontinue 0,
+  current 1 on item 0; a rally item is always returned as NAV_RALLY_POINT (5100). A fence
+  or rally command (5000-5004, 5100) in a MISSION upload: ACK(MAV_MISSION_ERROR);
+* frames and commands exactly as PX4 v1.14.3's ``parse_mavlink_mission_item``
+  (:data:`autopilot.mission.mavlink_items.PX4_GLOBAL_FRAME_COMMANDS` /
+  ``PX4_MISSION_FRAME_COMMANDS``): global frames 0, 3 (and 5, 6 in MISSION_ITEM_INT,
+  stored as 5 / 6) take the positional commands, MAV_FRAME_MISSION (2) the DO / CONDITION
+  commands (and NAV_RETURN_TO_LAUNCH, NAV_DELAY); a command outside the frame's list:
+  ACK(UNSUPPORTED); DO_SET_ROI / NAV_ROI with a mode the frame does not allow:
+  ACK(INVALID_PARAM1); any other frame (local, terrain 10 / 11, ...):
+  ACK(UNSUPPORTED_FRAME); each aborts the upload and keeps the old list;
+* stricter than PX4 (documented in ``docs/virtual-pixhawk.md``): a navigation item with
+  a NaN altitude gets ACK(INVALID_PARAM7) and one with latitude / longitude out of range
+  ACK(INVALID_PARAM5_X / 6_Y); PX4 accepts both and then fails its feasibility check.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.mission.mavlink_items import (
-    DO_COMMANDS,
-    MAV_CMD_DO_CHANGE_SPEED,
-    MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_ALL,
+    MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
-    NAV_COMMANDS,
+    MAV_MISSION_TYPE_RALLY,
+    PX4_GLOBAL_FRAME_COMMANDS,
+    PX4_MISSION_FRAME_COMMANDS,
     MissionItemInt,
 )
 
-MAV_MISSION_TYPE_ALL = 255
 MAV_CMD_DO_JUMP = 177
-
-#: Commands accepted in an upload (anything else: MAV_MISSION_UNSUPPORTED): exactly those
-#: :mod:`autopilot.mission.mavlink_items` writes and reads back.
-SUPPORTED_COMMANDS = frozenset(NAV_COMMANDS + DO_COMMANDS)
-_POSITIONLESS_NAV = frozenset({MAV_CMD_NAV_RETURN_TO_LAUNCH})
+MAV_CMD_NAV_RALLY_POINT = 5100
+_TYPES = (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY)
+#: fence / rally commands, refused in a MISSION upload with MAV_MISSION_ERROR (as PX4)
+_GEO_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004, 5100})
+_ROI_COMMANDS = frozenset({80, 201})
+#: Commands accepted in an upload: PX4 v1.14.3's, per frame (see the module docstring).
+SUPPORTED_COMMANDS = PX4_GLOBAL_FRAME_COMMANDS | PX4_MISSION_FRAME_COMMANDS
+_POSITION_FRAMES = (
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+)
+#: frames 0 / 3 of a MISSION_ITEM_INT are stored (and downloaded) as 5 / 6, as PX4 does
+_STORE_FRAME = {MAV_FRAME_GLOBAL: MAV_FRAME_GLOBAL_INT,
+                MAV_FRAME_GLOBAL_RELATIVE_ALT: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}  # fmt: skip
 _INT_FRAMES = (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 #: INT frame -> legacy float frame, for answering a legacy MISSION_REQUEST
 _LEGACY_FRAME = {
@@ -98,6 +119,7 @@ class _Transfer:
     last_rx_s: float = 0.0
     last_tx_s: float = 0.0
     staged: list | None = None
+    mission_type: int = MAV_MISSION_TYPE_MISSION
 
 
 class MissionServer:
@@ -112,7 +134,7 @@ class MissionServer:
     timeout_s : float
         Abort a transfer after this much partner silence [s] (PX4: 5).
     max_items : int
-        Largest mission accepted (larger counts get MAV_MISSION_NO_SPACE).
+        Largest list accepted per mission type (larger counts get MAV_MISSION_NO_SPACE).
     """
 
     def __init__(
@@ -128,11 +150,13 @@ class MissionServer:
         self.retry_s = retry_s
         self.timeout_s = timeout_s
         self.max_items = max_items
-        self._items: tuple[MissionItemInt, ...] = ()
+        self._lists: dict[int, tuple[MissionItemInt, ...]] = {t: () for t in _TYPES}
         self._t: _Transfer | None = None
         self.current_seq = 0
         self.generation = 0
-        self._last_upload: tuple[tuple[int, int], int] | None = None
+        #: +1 per stored change of each type (``generation`` is the MISSION one)
+        self.generations: dict[int, int] = {t: 0 for t in _TYPES}
+        self._last_upload: tuple[tuple[int, int], int, int] | None = None
         #: last transfer outcome for logs: e.g. "upload accepted (5 items)"
         self.last_event = ""
 
@@ -140,7 +164,21 @@ class MissionServer:
     @property
     def items(self) -> tuple[MissionItemInt, ...]:
         """The stored (complete, accepted) mission."""
-        return self._items
+        return self._lists[MAV_MISSION_TYPE_MISSION]
+
+    @property
+    def _items(self) -> tuple[MissionItemInt, ...]:
+        return self._lists[MAV_MISSION_TYPE_MISSION]
+
+    @property
+    def fence_items(self) -> tuple[MissionItemInt, ...]:
+        """The stored geofence (MAV_MISSION_TYPE_FENCE), as it is downloaded."""
+        return self._lists[MAV_MISSION_TYPE_FENCE]
+
+    @property
+    def rally_items(self) -> tuple[MissionItemInt, ...]:
+        """The stored rally points (MAV_MISSION_TYPE_RALLY), as they are downloaded."""
+        return self._lists[MAV_MISSION_TYPE_RALLY]
 
     @property
     def state(self) -> str:
@@ -195,73 +233,91 @@ class MissionServer:
             self._t = None
             self.last_event = f"{tr.kind} timed out after {self.timeout_s:g} s of silence"
             if tr.kind == "upload":
-                return [self._ack(tr.partner, mavlink2.MAV_MISSION_OPERATION_CANCELLED)]
+                return [
+                    self._ack(tr.partner, mavlink2.MAV_MISSION_OPERATION_CANCELLED, tr.mission_type)
+                ]
             return []
         if tr.kind == "upload" and now_s - tr.last_tx_s >= self.retry_s:
             tr.last_tx_s = now_s
-            return [self._request(tr.partner, tr.next_seq)]
+            return [self._request(tr.partner, tr.next_seq, tr.mission_type)]
         return []
 
     # ------------------------------------------------------------------ upload
     def _on_count(self, msg, now: float, src) -> list:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype != MAV_MISSION_TYPE_MISSION:
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype not in _TYPES:
             return [self._ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
         if self._t is not None and self._t.partner != src:
-            return [self._ack(src, mavlink2.MAV_MISSION_DENIED)]
+            return [self._ack(src, mavlink2.MAV_MISSION_DENIED, mtype)]
         count = int(msg.count)
         if count == 0:
             self._t = None
-            self._replace(())
-            self.last_event = "mission cleared (count 0)"
-            return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED)]
+            self._replace(mtype, ())
+            self.last_event = f"{_NAMES[mtype]} cleared (count 0)"
+            return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED, mtype)]
         if count > self.max_items:
             self._t = None
-            return [self._ack(src, mavlink2.MAV_MISSION_NO_SPACE)]
+            return [self._ack(src, mavlink2.MAV_MISSION_NO_SPACE, mtype)]
         self._last_upload = None
-        self._t = _Transfer("upload", src, count, 0, now, now, [])
-        return [self._request(src, 0)]
+        self._t = _Transfer("upload", src, count, 0, now, now, [], mtype)
+        return [self._request(src, 0, mtype)]
 
     def _on_item(self, msg, now: float, src) -> list:
         tr = self._t
-        if tr is None and self._last_upload == (src, int(msg.seq) + 1):
+        mtype = int(getattr(msg, "mission_type", 0))
+        if tr is None and self._last_upload == (src, int(msg.seq) + 1, mtype):
             # our final ACK was lost and the client re-sent the last item: ACK again
-            return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED)]
+            return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED, mtype)]
         if tr is None or tr.kind != "upload" or tr.partner != src:
             return []
-        if getattr(msg, "mission_type", 0) != MAV_MISSION_TYPE_MISSION:
+        if mtype != tr.mission_type:
             return []
         if msg.seq != tr.next_seq:
             return []  # out of sequence / duplicate: ignored; the retry re-requests
         item = _record(msg)
-        if item is None:  # legacy item in a frame we cannot convert
+        if item is None:  # legacy item in a frame PX4 does not take from MISSION_ITEM
             return self._abort(src, mavlink2.MAV_MISSION_UNSUPPORTED_FRAME)
-        err = self._check(item)
+        err = self._check(item, mtype)
         if err is not None:
             return self._abort(src, err)
         assert tr.staged is not None
-        tr.staged.append(item)
+        tr.staged.append(_stored(item, mtype))
         tr.next_seq += 1
         tr.last_rx_s = now
         if tr.next_seq == tr.count:
             self._t = None
-            self._replace(tuple(tr.staged))
-            self._last_upload = (src, tr.count)
-            self.last_event = f"upload accepted ({tr.count} items)"
-            return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED)]
+            self._replace(mtype, tuple(tr.staged))
+            self._last_upload = (src, tr.count, mtype)
+            self.last_event = f"{_NAMES[mtype]} upload accepted ({tr.count} items)"
+            return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED, mtype)]
         tr.last_tx_s = now
-        return [self._request(src, tr.next_seq)]
+        return [self._request(src, tr.next_seq, mtype)]
 
-    def _check(self, it: MissionItemInt) -> int | None:
-        if it.command not in SUPPORTED_COMMANDS:
-            return mavlink2.MAV_MISSION_UNSUPPORTED
-        if it.command == MAV_CMD_DO_CHANGE_SPEED:
-            return None if it.frame == MAV_FRAME_MISSION else mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
-        if it.command in _POSITIONLESS_NAV:
-            ok = it.frame == MAV_FRAME_MISSION or it.frame in _INT_FRAMES
-            return None if ok else mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
-        if it.frame not in _INT_FRAMES:
+    def _check(self, it: MissionItemInt, mtype: int = MAV_MISSION_TYPE_MISSION) -> int | None:
+        """PX4 v1.14.3's answer to one item (None = accepted)."""
+        if it.frame in _POSITION_FRAMES:
+            if it.command not in PX4_GLOBAL_FRAME_COMMANDS:
+                return mavlink2.MAV_MISSION_UNSUPPORTED
+            if it.command in _ROI_COMMANDS and int(it.param1) not in (
+                mavlink2.MAV_ROI_NONE,
+                mavlink2.MAV_ROI_LOCATION,
+            ):
+                return mavlink2.MAV_MISSION_INVALID_PARAM1
+        elif it.frame == MAV_FRAME_MISSION:
+            if it.command not in PX4_MISSION_FRAME_COMMANDS:
+                return mavlink2.MAV_MISSION_UNSUPPORTED
+            if it.command in _ROI_COMMANDS and int(it.param1) not in (
+                mavlink2.MAV_ROI_NONE,
+                mavlink2.MAV_ROI_WPNEXT,
+                mavlink2.MAV_ROI_WPINDEX,
+            ):
+                return mavlink2.MAV_MISSION_INVALID_PARAM1
+            return None
+        else:
             return mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
+        if mtype == MAV_MISSION_TYPE_MISSION and it.command in _GEO_COMMANDS:
+            return mavlink2.MAV_MISSION_ERROR
+        # stricter than PX4 (which accepts these and then fails its feasibility check)
         if not math.isfinite(it.z):
             return mavlink2.MAV_MISSION_INVALID_PARAM7
         if not (-900_000_000 <= it.x <= 900_000_000):
@@ -271,30 +327,34 @@ class MissionServer:
         return None
 
     def _abort(self, src, result: int) -> list:
+        mtype = self._t.mission_type if self._t is not None else 0
         self._t = None
-        self.last_event = f"upload rejected (MISSION_ACK {result})"
-        return [self._ack(src, result)]
+        self.last_event = f"{_NAMES[mtype]} upload rejected (MISSION_ACK {result})"
+        return [self._ack(src, result, mtype)]
 
-    def _replace(self, items: tuple[MissionItemInt, ...]) -> None:
+    def _replace(self, mtype: int, items: tuple[MissionItemInt, ...]) -> None:
         self._last_upload = None
-        self._items = items
-        self.current_seq = 0
-        self.generation += 1
+        self._lists[mtype] = items
+        self.generations[mtype] += 1
+        if mtype == MAV_MISSION_TYPE_MISSION:
+            self.current_seq = 0
+            self.generation += 1
 
     # ------------------------------------------------------------------ download
     def _on_request_list(self, msg, now: float, src) -> list:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype != MAV_MISSION_TYPE_MISSION:
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype not in _TYPES:
             return [self._ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
         if self._t is not None and (self._t.partner != src or self._t.kind == "upload"):
-            return [self._ack(src, mavlink2.MAV_MISSION_DENIED)]
-        n = len(self._items)
-        self._t = _Transfer("download", src, n, 0, now, now) if n else None
-        return [mavlink2.MAVLink_mission_count_message(src[0], src[1], n, 0)]
+            return [self._ack(src, mavlink2.MAV_MISSION_DENIED, mtype)]
+        n = len(self._lists[mtype])
+        self._t = _Transfer("download", src, n, 0, now, now, None, mtype) if n else None
+        return [mavlink2.MAVLink_mission_count_message(src[0], src[1], n, mtype)]
 
     def _on_request(self, msg, now: float, src, legacy: bool) -> list:
-        if getattr(msg, "mission_type", 0) != MAV_MISSION_TYPE_MISSION:
-            return [self._ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, msg.mission_type)]
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype not in _TYPES:
+            return [self._ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
         tr = self._t
         if tr is not None and tr.partner != src:
             return []
@@ -303,10 +363,14 @@ class MissionServer:
         if tr is not None:
             tr.last_rx_s = now
         seq = int(msg.seq)
-        if not 0 <= seq < len(self._items):
-            return [self._ack(src, mavlink2.MAV_MISSION_INVALID_SEQUENCE)]
-        it = self._items[seq]
-        cur = 1 if seq == self.current_seq else 0
+        stored = self._lists[mtype]
+        if not 0 <= seq < len(stored):
+            return [self._ack(src, mavlink2.MAV_MISSION_INVALID_SEQUENCE, mtype)]
+        it = stored[seq]
+        if mtype == MAV_MISSION_TYPE_MISSION:
+            cur = 1 if seq == self.current_seq else 0
+        else:
+            cur = 1 if seq == 0 else 0
         if legacy:
             frame = _LEGACY_FRAME.get(it.frame, it.frame)
             scale = 1e-7 if it.frame in _LEGACY_FRAME else 1.0
@@ -314,13 +378,13 @@ class MissionServer:
                 mavlink2.MAVLink_mission_item_message(
                     src[0], src[1], it.seq, frame, it.command, cur, it.autocontinue,
                     it.param1, it.param2, it.param3, it.param4,
-                    it.x * scale, it.y * scale, it.z, 0,
+                    it.x * scale, it.y * scale, it.z, mtype,
                 )
             ]  # fmt: skip
         return [
             mavlink2.MAVLink_mission_item_int_message(
                 src[0], src[1], it.seq, it.frame, it.command, cur, it.autocontinue,
-                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, 0,
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype,
             )
         ]  # fmt: skip
 
@@ -328,19 +392,20 @@ class MissionServer:
         tr = self._t
         if tr is not None and tr.kind == "download" and tr.partner == src:
             self._t = None
-            self.last_event = f"download finished (ACK {msg.type})"
+            self.last_event = f"{_NAMES[tr.mission_type]} download finished (ACK {msg.type})"
         return []
 
     # ------------------------------------------------------------------ others
     def _on_clear(self, msg, now: float, src) -> list:
-        mtype = getattr(msg, "mission_type", 0)
-        if mtype not in (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_ALL):
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype not in (*_TYPES, MAV_MISSION_TYPE_ALL):
             return [self._ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mtype)]
         if self._t is not None and self._t.partner != src:
             return [self._ack(src, mavlink2.MAV_MISSION_DENIED, mtype)]
         self._t = None
-        self._replace(())
-        self.last_event = "mission cleared"
+        for t in _TYPES if mtype == MAV_MISSION_TYPE_ALL else (mtype,):
+            self._replace(t, ())
+        self.last_event = f"{_NAMES.get(mtype, 'all')} cleared"
         return [self._ack(src, mavlink2.MAV_MISSION_ACCEPTED, mtype)]
 
     def _on_set_current(self, msg, now: float, src) -> list:
@@ -352,8 +417,24 @@ class MissionServer:
     def _ack(self, dst, result: int, mission_type: int = 0):
         return mavlink2.MAVLink_mission_ack_message(dst[0], dst[1], result, mission_type)
 
-    def _request(self, dst, seq: int):
-        return mavlink2.MAVLink_mission_request_int_message(dst[0], dst[1], seq, 0)
+    def _request(self, dst, seq: int, mission_type: int = 0):
+        return mavlink2.MAVLink_mission_request_int_message(dst[0], dst[1], seq, mission_type)
+
+
+_NAMES = {0: "mission", 1: "fence", 2: "rally", 255: "all"}
+
+
+def _stored(it: MissionItemInt, mtype: int) -> MissionItemInt:
+    """An accepted item as PX4 stores it and will send it back (see the module docstring)."""
+    frame = _STORE_FRAME.get(it.frame, it.frame)
+    if mtype == MAV_MISSION_TYPE_MISSION:
+        return replace(it, frame=frame, mission_type=mtype)
+    if mtype == MAV_MISSION_TYPE_RALLY:
+        return replace(it, frame=MAV_FRAME_GLOBAL_INT, command=MAV_CMD_NAV_RALLY_POINT,
+                       current=0, autocontinue=0, param1=0.0, param2=0.0, param3=0.0,
+                       param4=0.0, mission_type=mtype)  # fmt: skip
+    fence_frame = MAV_FRAME_GLOBAL_INT if frame in _INT_FRAMES else frame
+    return replace(it, frame=fence_frame, current=0, autocontinue=0, mission_type=mtype)
 
 
 def _record(msg) -> MissionItemInt | None:
@@ -363,8 +444,8 @@ def _record(msg) -> MissionItemInt | None:
         if frame in _INT_FRAME:
             frame = _INT_FRAME[frame]
             x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
-        elif frame == MAV_FRAME_MISSION:
-            x, y = 0, 0
+        elif frame == MAV_FRAME_MISSION:  # params 5 / 6 in x / y (PX4 keeps them)
+            x, y = int(round(msg.x)), int(round(msg.y))
         else:
             return None
     else:
