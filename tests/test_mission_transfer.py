@@ -267,8 +267,8 @@ def test_upload_rejected_item_is_nack_and_old_mission_kept():
                 await link.upload(tuple(bad))
             assert info.value.kind == "nack", info.value
             assert str(info.value) == (
-                "upload failed: the vehicle rejected an item as unsupported (command or frame) "
-                "[MAVSDK UNSUPPORTED]"
+                "mission upload failed: the vehicle rejected an item as unsupported (command or "
+                "frame) [MAVSDK UNSUPPORTED]"
             )
             assert await link.download() == good
 

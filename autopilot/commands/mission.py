@@ -2,9 +2,13 @@
 
 * ``validate FILE``: exit 0 valid, 1 invalid (every error listed, ``file:line:col: key: msg``),
   2 unreadable.
-* ``upload FILE [--connect URL]``: MISSION_ITEM_INT upload with MAVSDK ``mission_raw``, then
-  download and compare; exit 0 only if the vehicle holds exactly the mission.
-* ``download --out FILE.yaml``, ``clear``: the same link.
+* ``upload FILE [--connect URL]``: MISSION_ITEM_INT upload with MAVSDK ``mission_raw``
+  (MAV_MISSION_TYPE MISSION, and FENCE / RALLY when the file has polygons / circles / rally
+  points), each downloaded again and compared; exit 0 only if the vehicle holds exactly
+  them. A local-frame mission is placed at the vehicle's HOME_POSITION; a first waypoint
+  beyond the vehicle's MIS_DIST_1WP is refused before anything is sent.
+* ``download --out FILE.yaml [--type mission|all]``, ``clear [--type mission|fence|rally|all]``:
+  the same link.
 * ``import PLAN [--out FILE.yaml]`` / ``export FILE --format qgc [--out FILE.plan]``:
   QGroundControl ``.plan`` JSON <-> our YAML.
 """
@@ -42,10 +46,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = sub.add_parser("download", help="download the vehicle's mission to YAML")
     d.add_argument("--out", required=True)
     d.add_argument("--frame", choices=("global", "local_enu", "local_ned"), default="global")
+    d.add_argument(
+        "--type",
+        choices=("mission", "all"),
+        default="all",
+        help="mission only, or all: mission + fence + rally points (frame global) (all)",
+    )
     link(d)
     d.set_defaults(func=cmd_download)
 
-    c = sub.add_parser("clear", help="clear the vehicle's mission")
+    c = sub.add_parser("clear", help="clear the vehicle's mission, fence or rally points")
+    c.add_argument(
+        "--type",
+        choices=("mission", "fence", "rally", "all"),
+        default="mission",
+        help="what to clear (mission)",
+    )
     link(c)
     c.set_defaults(func=cmd_clear)
 
@@ -97,16 +113,22 @@ def cmd_upload(args: argparse.Namespace) -> int:
     return transfer.run_cli(transfer.cli_upload, args, mission=m)
 
 
+_TYPES = {"mission": (0,), "fence": (1,), "rally": (2,), "all": (0, 1, 2)}
+
+
 def cmd_download(args: argparse.Namespace) -> int:
     from autopilot.mission import transfer
 
-    return transfer.run_cli(transfer.download_to_yaml, args, out=args.out, frame=args.frame)
+    types = _TYPES[args.type] if args.frame == "global" else (0,)
+    return transfer.run_cli(
+        transfer.download_to_yaml, args, out=args.out, frame=args.frame, types=types
+    )
 
 
 def cmd_clear(args: argparse.Namespace) -> int:
     from autopilot.mission import transfer
 
-    return transfer.run_cli(transfer.clear, args)
+    return transfer.run_cli(transfer.clear, args, types=_TYPES[args.type])
 
 
 def cmd_import(args: argparse.Namespace) -> int:

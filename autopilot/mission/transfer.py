@@ -9,6 +9,9 @@ with a timeout and turns each failure into one clear :class:`TransferError`:
 * ``timeout``     -- the vehicle stopped answering during the transfer;
 * ``nack``        -- the vehicle refused (MISSION_ACK error), with MAVSDK's reason;
 * ``mismatch``    -- the downloaded mission differs from what was uploaded;
+* ``no_home``     -- the vehicle reported no HOME_POSITION, needed to place the mission;
+* ``refused``     -- the mission breaks a rule of the vehicle (first waypoint beyond
+  MIS_DIST_1WP), checked before anything is sent;
 * ``error``       -- anything else (bad URL, no home to convert around, ...).
 
 An upload is reported as success ONLY after the download matched item for item (within
@@ -25,14 +28,32 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from autopilot import frames
 from autopilot.mission.mavlink_items import (
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_MISSION_TYPE_RALLY,
+    MISSION_TYPE_NAMES,
+    ItemsError,
     MissionItemInt,
+    fence_to_items,
     items_equivalent,
+    items_to_fence,
     items_to_mission,
+    items_to_rally,
     mission_to_items,
     mission_to_yaml,
+    rally_to_items,
+    with_fence_and_rally,
 )
 from autopilot.mission.schema import Home, Mission
+
+#: Commands whose item has a position for PX4's first-waypoint check (MissionBlock::
+#: item_contains_position): waypoint, loiters, land, takeoff, loiter-to-alt, VTOL.
+_POSITION_COMMANDS = frozenset({16, 17, 19, 21, 22, 31, 84, 85})
+#: PX4 v1.14.3's default MIS_DIST_1WP [m] (read from the bundled SITL); used only in
+#: messages, the vehicle's own value is always read.
+PX4_DEFAULT_MIS_DIST_1WP_M = 900.0
 
 
 class TransferError(RuntimeError):
@@ -45,10 +66,15 @@ class TransferError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class UploadResult:
-    """What an upload did: items sent and verified, and the home used for conversion."""
+    """What an upload did: items sent and verified, and the home used for conversion.
+
+    ``fence`` / ``rally`` are the FENCE / RALLY items sent (empty: that type was not sent).
+    """
 
     items: tuple[MissionItemInt, ...]
     home: Home
+    fence: tuple[MissionItemInt, ...] = ()
+    rally: tuple[MissionItemInt, ...] = ()
 
 
 def to_mavsdk(items: tuple[MissionItemInt, ...] | list[MissionItemInt]) -> list:
@@ -189,11 +215,12 @@ class Link:
 
         return MissionRawAsync(self.system)
 
-    async def home(self) -> Home:
-        """The vehicle's home (HOME_POSITION) [deg, deg, m AMSL]."""
+    async def home(self, timeout_s: float | None = None) -> Home:
+        """The vehicle's home (HOME_POSITION) [deg, deg, m AMSL], waiting at most ``timeout_s``."""
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         tel = TelemetryAsync(self.system)
+        bound = self.timeout_s if timeout_s is None else min(timeout_s, self.timeout_s)
 
         async def first():
             async for h in tel.subscribe_home():
@@ -202,27 +229,51 @@ class Link:
             raise TransferError("error", "home stream ended")
 
         try:
-            return await asyncio.wait_for(first(), self.timeout_s)
+            return await asyncio.wait_for(first(), bound)
         except TimeoutError as exc:
             raise TransferError(
-                "timeout", f"no HOME_POSITION from the vehicle within {self.timeout_s:g} s"
+                "no_home",
+                f"the vehicle reported no home position (HOME_POSITION) within {bound:g} s",
             ) from exc
+
+    async def param_float(self, name: str) -> float | None:
+        """A float parameter of the vehicle (None if it has no such parameter)."""
+        from mavsdk.asyncio.plugins.param import ParamAsync
+
+        try:
+            return float(await asyncio.wait_for(ParamAsync(self.system).get_param_float(name),
+                                                min(10.0, self.timeout_s)))  # fmt: skip
+        except Exception:  # noqa: BLE001 - absent parameter, wrong type or timeout
+            return None
 
     async def upload(
         self,
         items: tuple[MissionItemInt, ...],
         progress: Callable[[float], None] | None = None,
+        mission_type: int = MAV_MISSION_TYPE_MISSION,
     ) -> None:
-        """Upload ``items`` (MAVSDK handles retries); raises :class:`TransferError`."""
+        """Upload ``items`` of one MAV_MISSION_TYPE (MAVSDK handles retries).
+
+        MISSION goes through ``upload_mission_with_progress``, FENCE / RALLY through
+        MAVSDK mission_raw's ``upload_geofence`` / ``upload_rally_points`` (raw items, so
+        polygons, circles, inclusion and exclusion all pass). Raises :class:`TransferError`.
+        """
         from mavsdk.plugins.mission_raw import MissionPlan
 
         mr = self._plugin()
-        plan = MissionPlan(to_mavsdk(items))
+        what = f"{MISSION_TYPE_NAMES[mission_type]} upload"
 
         async def run():
-            async for _result, data in mr.upload_mission_with_progress(plan):
-                if progress is not None and math.isfinite(data.progress):
-                    progress(float(data.progress))
+            if mission_type == MAV_MISSION_TYPE_FENCE:
+                await mr.upload_geofence(to_mavsdk(items))
+            elif mission_type == MAV_MISSION_TYPE_RALLY:
+                await mr.upload_rally_points(to_mavsdk(items))
+            else:
+                async for _result, data in mr.upload_mission_with_progress(
+                    MissionPlan(to_mavsdk(items))
+                ):
+                    if progress is not None and math.isfinite(data.progress):
+                        progress(float(data.progress))
 
         try:
             await asyncio.wait_for(run(), self.timeout_s)
@@ -230,40 +281,147 @@ class Link:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(mr.cancel_mission_upload(), 2.0)
             raise TransferError(
-                "timeout", f"upload timed out after {self.timeout_s:g} s (vehicle not answering)"
+                "timeout", f"{what} timed out after {self.timeout_s:g} s (vehicle not answering)"
             ) from exc
         except TransferError:
             raise
         except Exception as exc:  # MissionRawError
-            raise _mission_raw_error(exc, "upload") from exc
+            raise _mission_raw_error(exc, what) from exc
 
-    async def download(self) -> tuple[MissionItemInt, ...]:
-        """Download the vehicle's mission items; raises :class:`TransferError`."""
+    async def download(
+        self, mission_type: int = MAV_MISSION_TYPE_MISSION
+    ) -> tuple[MissionItemInt, ...]:
+        """Download the vehicle's items of one MAV_MISSION_TYPE; raises :class:`TransferError`."""
         mr = self._plugin()
+        op = {
+            MAV_MISSION_TYPE_FENCE: mr.download_geofence,
+            MAV_MISSION_TYPE_RALLY: mr.download_rallypoints,
+        }.get(mission_type, mr.download_mission)
+        what = f"{MISSION_TYPE_NAMES[mission_type]} download"
         try:
-            got = await asyncio.wait_for(mr.download_mission(), self.timeout_s)
+            got = await asyncio.wait_for(op(), self.timeout_s)
         except TimeoutError as exc:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(mr.cancel_mission_download(), 2.0)
-            raise TransferError(
-                "timeout", f"download timed out after {self.timeout_s:g} s"
-            ) from exc
+            raise TransferError("timeout", f"{what} timed out after {self.timeout_s:g} s") from exc
         except Exception as exc:
-            raise _mission_raw_error(exc, "download") from exc
+            if getattr(getattr(exc, "result", None), "name", "") == "NO_MISSION_AVAILABLE":
+                return ()
+            raise _mission_raw_error(exc, what) from exc
         return from_mavsdk(got)
 
-    async def clear(self) -> None:
-        """Clear the vehicle's mission; raises :class:`TransferError`."""
-        mr = self._plugin()
+    async def clear(self, mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:
+        """Clear one MAV_MISSION_TYPE on the vehicle; raises :class:`TransferError`.
+
+        MISSION: mission_raw ``clear_mission``; FENCE: the geofence plugin's
+        ``clear_geofence``; RALLY: an upload of no rally points (MISSION_COUNT 0, which
+        PX4 treats as a clear of that type).
+        """
+        what = f"{MISSION_TYPE_NAMES[mission_type]} clear"
+
+        async def run():
+            if mission_type == MAV_MISSION_TYPE_FENCE:
+                from mavsdk.asyncio.plugins.geofence import GeofenceAsync
+
+                await GeofenceAsync(self.system).clear_geofence()
+            elif mission_type == MAV_MISSION_TYPE_RALLY:
+                await self._plugin().upload_rally_points([])
+            else:
+                await self._plugin().clear_mission()
+
         try:
-            await asyncio.wait_for(mr.clear_mission(), self.timeout_s)
+            await asyncio.wait_for(run(), self.timeout_s)
         except TimeoutError as exc:
-            raise TransferError("timeout", f"clear timed out after {self.timeout_s:g} s") from exc
+            raise TransferError("timeout", f"{what} timed out after {self.timeout_s:g} s") from exc
         except Exception as exc:
-            raise _mission_raw_error(exc, "clear") from exc
+            raise _mission_raw_error(exc, what) from exc
 
 
 # --------------------------------------------------------------------------- operations
+async def upload_home(
+    link: Link, mission: Mission, log: Callable[[str], None] = lambda s: None
+) -> Home:
+    """The home a mission is placed around for an upload (see ``docs/missions.md``).
+
+    * ``local_enu`` / ``local_ned``: ALWAYS the vehicle's HOME_POSITION (bounded wait;
+      :class:`TransferError` ``no_home`` when it reports none) -- the mission's own
+      ``home`` only serves offline conversions and the simulation;
+    * ``global``: the mission's ``home`` if it has one (a null altitude takes the
+      vehicle's home altitude), else the vehicle's.
+    """
+    if mission.frame != "global" or mission.home is None or mission.home.alt_m is None:
+        try:
+            vh = await link.home(timeout_s=10.0)
+        except TransferError as exc:
+            if exc.kind != "no_home":
+                raise
+            why = (
+                f"a '{mission.frame}' mission is placed around the vehicle's own home"
+                if mission.frame != "global"
+                else "the mission has no home altitude (null) to take from the vehicle"
+                if mission.home is not None
+                else "the mission has no home"
+            )
+            raise TransferError(
+                "no_home",
+                f"{exc}; {why}: refusing to upload (wait until the vehicle has a "
+                "position fix and a home, then retry)",
+            ) from exc
+        if mission.frame != "global":
+            log(f"placing the '{mission.frame}' mission at the vehicle's home "
+                f"({vh.lat_deg:.7f}, {vh.lon_deg:.7f}, {vh.alt_m:.2f} m AMSL)")  # fmt: skip
+            return vh
+        if mission.home is not None:
+            log(f"mission home altitude is null: using the vehicle's {vh.alt_m:.2f} m AMSL")
+            return Home(mission.home.lat_deg, mission.home.lon_deg, vh.alt_m)
+        log("mission has no home: using the vehicle's HOME_POSITION")
+        return vh
+    return mission.home
+
+
+def first_waypoint_problem(
+    items: tuple[MissionItemInt, ...], vehicle_home: Home, max_dist_m: float | None
+) -> str | None:
+    """PX4's MIS_DIST_1WP rule: why the first positioned item is too far (None if fine).
+
+    Like PX4 v1.14 (``MissionFeasibilityChecker::checkDistanceToFirstWaypoint``): the
+    horizontal distance from the vehicle's home to the first item with a position must be
+    below ``max_dist_m``; ``max_dist_m`` <= 0 (or unknown) disables the check.
+    """
+    if max_dist_m is None or not max_dist_m > 0:
+        return None
+    for it in items:
+        if it.command in _POSITION_COMMANDS and it.frame in (0, 3, 5, 6):
+            n, e, _ = frames.geodetic_to_ned(it.x / 1e7, it.y / 1e7, 0.0, vehicle_home.lat_deg,
+                                             vehicle_home.lon_deg, 0.0)  # fmt: skip
+            d = math.hypot(n, e)
+            if d < max_dist_m:
+                return None
+            return (
+                f"the first waypoint (item {it.seq}, at {it.x / 1e7:.7f}, {it.y / 1e7:.7f}) is "
+                f"{d:,.0f} m from the vehicle's home ({vehicle_home.lat_deg:.7f}, "
+                f"{vehicle_home.lon_deg:.7f}); the vehicle's MIS_DIST_1WP is {max_dist_m:g} m, "
+                "so PX4 would refuse to fly it: plan the mission where the vehicle is"
+            )
+    return None
+
+
+def _fence_diffs(a: tuple[MissionItemInt, ...], b: tuple[MissionItemInt, ...]) -> list[str]:
+    """FENCE / RALLY lists as PX4 returns them: frame 5, autocontinue 0; compare content."""
+    if len(a) != len(b):
+        return [f"{len(a)} items vs {len(b)} items"]
+    out = []
+    for ia, ib in zip(a, b, strict=True):
+        if (ia.command, ia.x, ia.y) != (ib.command, ib.x, ib.y) or abs(
+            ia.param1 - ib.param1
+        ) > 1e-3:
+            out.append(f"item {ia.seq}: {ia.command} at ({ia.x}, {ia.y}) p1 {ia.param1} != "
+                       f"{ib.command} at ({ib.x}, {ib.y}) p1 {ib.param1}")  # fmt: skip
+        elif ia.mission_type == MAV_MISSION_TYPE_RALLY and abs(ia.z - ib.z) > 1e-3:
+            out.append(f"item {ia.seq}: z {ia.z} != {ib.z}")
+    return out
+
+
 async def upload_and_verify(
     link: Link,
     mission: Mission,
@@ -271,19 +429,29 @@ async def upload_and_verify(
     log: Callable[[str], None] = lambda s: None,
     attempts: int = 3,
 ) -> UploadResult:
-    """Convert, upload, download and compare. Raises :class:`TransferError` on any failure.
+    """Place, check, upload and verify the mission, its fences and its rally points.
 
-    A timed-out upload or verification download is retried (whole transfer) up to
-    ``attempts`` times; success is returned only after the download matched.
+    The home comes from :func:`upload_home`; the first waypoint is checked against the
+    vehicle's MIS_DIST_1WP; then MISSION, FENCE (if the mission has polygons / circles) and
+    RALLY (if it has rally points) are each uploaded and downloaded again for comparison.
+    A timed-out transfer is retried up to ``attempts`` times; success is returned only
+    after every download matched. Raises :class:`TransferError` on any failure.
     """
-    home = mission.home
-    if home is None:
-        log("mission has no home: using the vehicle's HOME_POSITION")
-        home = await link.home()
+    home = await upload_home(link, mission, log)
     try:
         items = mission_to_items(mission, home=home)
+        fence = fence_to_items(mission, home=home)
+        rally = rally_to_items(mission, home=home)
     except ValueError as exc:
         raise TransferError("error", str(exc)) from exc
+    vehicle_home = home
+    if mission.frame == "global":
+        with contextlib.suppress(TransferError):
+            vehicle_home = await link.home(timeout_s=10.0)
+    max_dist = await link.param_float("MIS_DIST_1WP")
+    problem = first_waypoint_problem(items, vehicle_home, max_dist)
+    if problem is not None:
+        raise TransferError("refused", problem)
     log(f"uploading {len(items)} items")
     await _retry(lambda: link.upload(items, progress), attempts, log, "upload")
     log("verifying: downloading the mission back")
@@ -292,7 +460,19 @@ async def upload_and_verify(
     if diffs:
         shown = "; ".join(diffs[:5]) + (" ..." if len(diffs) > 5 else "")
         raise TransferError("mismatch", f"verification failed: {shown}")
-    return UploadResult(items, home)
+    for mtype, sent in ((MAV_MISSION_TYPE_FENCE, fence), (MAV_MISSION_TYPE_RALLY, rally)):
+        name = MISSION_TYPE_NAMES[mtype]
+        if not sent:
+            log(f"{name}: none in the mission; the vehicle's {name} is left as it is")
+            continue
+        log(f"uploading {len(sent)} {name} items")
+        await _retry(lambda s=sent, t=mtype: link.upload(s, mission_type=t), attempts, log,
+                     f"{name} upload")  # fmt: skip
+        back = await _retry(lambda t=mtype: link.download(t), attempts, log, f"{name} download")
+        diffs = _fence_diffs(sent, back)
+        if diffs:
+            raise TransferError("mismatch", f"{name} verification failed: {'; '.join(diffs[:5])}")
+    return UploadResult(items, home, fence, rally)
 
 
 async def download_mission(
@@ -301,16 +481,38 @@ async def download_mission(
     name: str = "downloaded",
     attempts: int = 3,
     log: Callable[[str], None] = lambda s: None,
+    types: tuple[int, ...] = (MAV_MISSION_TYPE_MISSION,),
 ) -> Mission:
-    """Download and decode the vehicle's mission (home from HOME_POSITION)."""
+    """Download and decode the vehicle's mission (home from HOME_POSITION).
+
+    With FENCE / RALLY in ``types`` their items are added as ``geofence.polygons`` /
+    ``circles`` and ``rally`` (only for ``frame='global'``).
+    """
     items = await _retry(link.download, attempts, log, "download")
     if not items:
         raise TransferError("nack", "the vehicle has no mission")
     home = await link.home()
     try:
-        return items_to_mission(items, home, frame=frame, name=name)
+        m = items_to_mission(items, home, frame=frame, name=name)
     except ValueError as exc:
         raise TransferError("error", f"cannot convert the downloaded mission: {exc}") from exc
+    if frame != "global" or not ({MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY} & set(types)):
+        return m
+    fence = rally = ()
+    if MAV_MISSION_TYPE_FENCE in types:
+        fence = await _retry(lambda: link.download(MAV_MISSION_TYPE_FENCE), attempts, log,
+                             "fence download")  # fmt: skip
+    if MAV_MISSION_TYPE_RALLY in types:
+        rally = await _retry(lambda: link.download(MAV_MISSION_TYPE_RALLY), attempts, log,
+                             "rally download")  # fmt: skip
+    try:
+        polys, circles = items_to_fence(fence)
+        points = items_to_rally(rally)
+    except ItemsError as exc:
+        raise TransferError("error", f"cannot convert the downloaded fence/rally: {exc}") from exc
+    # PX4 returns rally points in frame 5 with the altitude value as uploaded (relative)
+    log(f"fence: {len(polys)} polygons, {len(circles)} circles; rally: {len(points)} points")
+    return with_fence_and_rally(m, polys, circles, points)
 
 
 # --------------------------------------------------------------------------- CLI glue
@@ -346,23 +548,35 @@ async def cli_upload(link: Link, mission: Mission, log: Callable[[str], None]) -
         last[0] = pct
 
     res = await upload_and_verify(link, mission, progress, log)
-    log(f"uploaded and verified {len(res.items)} items ({mission.name})")
+    extra = "".join(
+        f", {len(x)} {n} items" for x, n in ((res.fence, "fence"), (res.rally, "rally")) if x
+    )
+    log(f"uploaded and verified {len(res.items)} items{extra} ({mission.name})")
     return 0
 
 
 async def download_to_yaml(
-    link: Link, out: str, frame: str = "global", log: Callable[[str], None] = print
+    link: Link,
+    out: str,
+    frame: str = "global",
+    log: Callable[[str], None] = print,
+    types: tuple[int, ...] = (MAV_MISSION_TYPE_MISSION,),
 ) -> int:
-    """``mission download --out FILE.yaml``."""
-    m = await download_mission(link, frame=frame, log=log)
+    """``mission download --out FILE.yaml [--type ...]``."""
+    m = await download_mission(link, frame=frame, log=log, types=types)
     with open(out, "w", encoding="utf-8") as f:
         f.write(mission_to_yaml(m))
     log(f"downloaded {len(m.items)} items to {out}")
     return 0
 
 
-async def clear(link: Link, log: Callable[[str], None] = print) -> int:
-    """``mission clear``."""
-    await link.clear()
-    log("mission cleared")
+async def clear(
+    link: Link,
+    log: Callable[[str], None] = print,
+    types: tuple[int, ...] = (MAV_MISSION_TYPE_MISSION,),
+) -> int:
+    """``mission clear [--type ...]``."""
+    for t in types:
+        await link.clear(t)
+        log(f"{MISSION_TYPE_NAMES[t]} cleared")
     return 0
