@@ -11,6 +11,7 @@ SUBCOMMANDS = (
     "sitl_plant.commands.compare",
     "sitl_plant.commands.run",
     "sitl_plant.commands.sweep",
+    "sitl_plant.commands.proxy",
 )
 
 
