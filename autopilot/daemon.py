@@ -1,25 +1,26 @@
 """The offboard daemon: one composition loop, top to bottom.
 
-    telemetry -> state -> reference -> controller -> setpoint -> link
+    telemetry -> gates -> state -> reference -> controller -> setpoint -> link
+                                  supervisor (every safety check) -> hand-over
 
-:class:`Daemon` owns the clocks, the failsafes and the logs; everything it composes is
-pure: the codec and hand-over state machine (:mod:`autopilot.link`), the telemetry
-gates, the mission reference, the controller's position loop and the thrust map. The
-only socket code is :class:`autopilot.link.transport.Transport`.
+:class:`Daemon` owns the clocks, the I/O and the logs; everything it composes is pure:
+the codec and hand-over state machine (:mod:`autopilot.link`), the telemetry gates, the
+safety supervisor (:mod:`autopilot.supervisor`: stale telemetry, vehicle clock,
+plausibility, latency, invalid output, fence, tracking), the mission reference, the
+controller's position loop and the thrust map. The only socket code is
+:class:`autopilot.link.transport.Transport`.
 
 Two clocks
-    * the vehicle's telemetry clock (``time_boot_ms``): the controller and the mission
-      run in it, and each setpoint echoes the time of the telemetry it answers, so a
-      lockstep SITL runs the loop as fast as both sides compute;
-    * the local monotonic clock: link timeouts, staleness and the heartbeat.
+    * the vehicle's telemetry clock (``time_boot_ms``): the controller, the mission,
+      the latency guard and the hand-over confirmations run in it, and each setpoint
+      echoes the time of the telemetry it answers, so a lockstep SITL runs the loop as
+      fast as both sides compute;
+    * the local monotonic clock: link timeouts, staleness, the heartbeat, and generous
+      caps on the vehicle-clock waits.
 
-Failsafes (each tested in ``tests/test_daemon*.py``)
-    * telemetry older than ``stale_hold_s`` (0.3 s): level attitude at hover thrust;
-      older than ``stale_abort_s`` (1 s): request ``link_loss_mode`` and stop commanding;
-    * a setpoint is never sent unless finite and within limits (clamped / replaced; logged);
-    * leaving the mission's geofence: AUTO.LAND;
-    * SIGINT / SIGTERM: AUTO.LOITER (AUTO.LAND below 0.5 m), then exit;
-    * another component sending setpoints to our vehicle: refuse to start / stop.
+Any exception in the loop (controller, transport, our own code) hands the vehicle back
+(LOITER, then LAND if LOITER is refused) and ends with INTERNAL_ERROR (17); the logs
+are closed in every case. See docs/daemon.md for the failsafes and exit codes.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ import math
 import signal
 import sys
 import time
+import traceback
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -35,16 +38,35 @@ from typing import Any, TextIO
 
 from autopilot.config import QuadConfig
 from autopilot.control.base import PositionController
-from autopilot.flightlog import FlightLog, step_metrics, write_summary
+from autopilot.flightlog import FlightLog, StreamingHistogram, step_metrics, write_summary
 from autopilot.link import codec as C
 from autopilot.link import offboard as O
 from autopilot.link.telemetry import FrameTrigger, TelemetryGates, TelemetryState
 from autopilot.mission import Mission, MissionReference
 from autopilot.mission.schema import Land, Rtl
+from autopilot.supervisor import (
+    Decision,
+    LinkIdentity,
+    LinkVerdict,
+    Observation,
+    Supervisor,
+    SupervisorConfig,
+    Verdict,
+    default_latency_limit_s,
+)
 from autopilot.thrust import ThrustMap, make_thrust_map
 from autopilot.types import AttitudeCommand, Reference, VehicleState
 
 LAND_BELOW_M = 0.5
+#: exit codes whose message names the vehicle's last warning (STATUSTEXT), if any
+_REFUSALS = (
+    O.ExitCode.OFFBOARD_REFUSED,
+    O.ExitCode.ARM_REFUSED,
+    O.ExitCode.LAND_FAILED,
+    O.ExitCode.NO_VEHICLE,
+    O.ExitCode.MODE_LOST,
+)
+_SAMPLE_CAP = 20_000  # raw latency / send-time samples kept for benchmarks (bounded)
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,13 +78,13 @@ class DaemonConfig:
     url : str
         pymavlink URL of the vehicle link.
     sysid : int
-        Vehicle system id to accept.
+        Vehicle system id to accept (1..255).
     own_sysid : int
-        Our system id (component is always 191).
+        Our system id (1..255; component is always 191).
     rate_hz : float
-        Setpoint rate [Hz], >= 20.
+        Setpoint rate [Hz], 20..1000.
     hover_thrust_norm : float | None
-        Configured hover throttle; None = MPC_THR_HOVER from the vehicle, else the model.
+        Configured hover throttle (0, 1); None = MPC_THR_HOVER from the vehicle, else the model.
     use_vehicle_hover : bool
         Use MPC_THR_HOVER when the vehicle reports it (ignored if hover_thrust_norm set).
     idle_thrust_norm : float
@@ -79,10 +101,21 @@ class DaemonConfig:
         Tolerance [m] beyond the fence before it counts as an exit.
     status_interval_s : float
         Live status line period [s].
+    latency_limit_s : float | None
+        Loop-latency limit [s] on the vehicle clock; None = half the position loop's
+        delay margin (:func:`autopilot.supervisor.default_latency_limit_s`); inf = off.
+    timesync_interval_s : float
+        Period [s] of the TIMESYNC latency probes.
+    implausible_abort_s : float
+        Every telemetry sample rejected this long [s]: TELEMETRY_IMPLAUSIBLE.
+    max_invalid_s : float
+        Invalid controller output this long [s] (vehicle time): CONTROLLER_FAULT.
+    tracking_error_m, tracking_time_s : float
+        NOT_FOLLOWING bound: error [m] held for [s] without progress.
     handover : O.HandoverConfig
         Hand-over timeouts / retries.
     gates : TelemetryGates
-        Telemetry plausibility gates.
+        Telemetry plausibility limits.
     """
 
     url: str = "udpin:127.0.0.1:14540"
@@ -100,6 +133,12 @@ class DaemonConfig:
     fence_max_alt_m: float = 30.0
     fence_margin_m: float = 0.5
     status_interval_s: float = 0.5
+    latency_limit_s: float | None = None
+    timesync_interval_s: float = 0.1
+    implausible_abort_s: float = 0.5
+    max_invalid_s: float = 0.5
+    tracking_error_m: float = 1.0
+    tracking_time_s: float = 3.0
     handover: O.HandoverConfig = field(default_factory=O.HandoverConfig)
     gates: TelemetryGates = field(default_factory=TelemetryGates)
 
@@ -110,6 +149,20 @@ class DaemonConfig:
             raise ValueError("link_loss_mode must be AUTO.LOITER or AUTO.LAND")
         if not 0.0 < self.stale_hold_s < self.stale_abort_s:
             raise ValueError("expected 0 < stale_hold_s < stale_abort_s")
+        for name in ("sysid", "own_sysid"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and 1 <= v <= 255):
+                raise ValueError(f"{name} {v!r}: expected a MAVLink system id 1 to 255")
+        h = self.hover_thrust_norm
+        if h is not None and not (math.isfinite(h) and 0.0 < h < 1.0):
+            raise ValueError(f"hover thrust {h!r}: expected a number in (0, 1)")
+        lat = self.latency_limit_s
+        if lat is not None and not (lat > 0.0 and not math.isnan(lat)):
+            raise ValueError(f"latency limit {lat!r}: expected > 0 s (inf disables the guard)")
+        for name in ("timesync_interval_s", "implausible_abort_s", "max_invalid_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name} {v!r}: expected a finite number > 0")
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +191,13 @@ def offboard_quad_config(quad: QuadConfig, attitude_reference: str = "filtered")
     return replace(quad, attitude_reference=ar)
 
 
+def latency_limit_for(quad: QuadConfig) -> float:
+    """Default loop-latency limit [s]: half the smallest delay margin of the Table 4.2
+    position axes (eq. 3.3 / 3.13 in their linear region; docs/daemon.md)."""
+    g = quad.smc
+    return default_latency_limit_s([(a.alpha, a.beta) for a in (g.x, g.y, g.z)])
+
+
 def mission_end(ref: MissionReference, mission: Mission) -> tuple[float, str]:
     """(mission time [s] at which to hand back, PX4 mode to hand back to).
 
@@ -163,21 +223,22 @@ class Daemon:
     ----------
     cfg : DaemonConfig
     quad : QuadConfig
-        Airframe, limits (tilt, thrust), motor model.
+        Airframe, limits (tilt, thrust), motor model, gains (latency-limit default).
     mission : Mission
     position : PositionController
         The position loop (``make_controller(name, quad).position``).
     transport : object
         :class:`autopilot.link.transport.Transport` or anything with ``send(msg)``,
-        ``wait(timeout_s)``, ``drain()`` and ``close()``.
+        ``wait(timeout_s)``, ``drain()`` and ``close()`` (``lock_peer(addr)`` optional).
     controller_name : str
         For the logs.
     log_dir : Path | None
-        Where flight.npz / flight.csv / summary.json go (the tlog is the transport's).
+        Where flight.npz / flight.csv / events.txt / summary.json go (the tlog is the
+        transport's). Rows are streamed to disk only when it is set.
     status : TextIO
         Where the live status line goes (stderr).
-    monotonic, wall : callables
-        Clocks (injected for tests).
+    monotonic : callable
+        Clock (injected for tests).
     """
 
     def __init__(
@@ -214,52 +275,96 @@ class Daemon:
             thrust_min_n=quad.limits.thrust_min_frac * af.max_thrust_n,
             thrust_max_n=quad.limits.thrust_max_frac * af.max_thrust_n,
         )
+        lat_limit = (
+            cfg.latency_limit_s if cfg.latency_limit_s is not None else latency_limit_for(quad)
+        )
+        self.sup = Supervisor(
+            SupervisorConfig(
+                stale_hold_s=cfg.stale_hold_s,
+                stale_abort_s=cfg.stale_abort_s,
+                link_loss_mode=cfg.link_loss_mode,
+                land_below_m=LAND_BELOW_M,
+                implausible_abort_s=cfg.implausible_abort_s,
+                latency_limit_s=lat_limit,
+                max_invalid_s=cfg.max_invalid_s,
+                fence_radius_m=cfg.fence_radius_m,
+                fence_max_alt_m=cfg.fence_max_alt_m,
+                fence_margin_m=cfg.fence_margin_m,
+                tracking_error_m=cfg.tracking_error_m,
+                tracking_time_s=cfg.tracking_time_s,
+            ),
+            fence=mission.geofence,
+        )
+        self.ident = LinkIdentity()
         self.period_s = 1.0 / cfg.rate_hz
         self.link_dead_s = 5.0
-        self.invalid_streak = 0
-        self.max_invalid_s = 0.5  # invalid controller output for longer: CONTROLLER_FAULT
         # Telemetry paces the stream; this timer only fills in when frames are late or slower
         # than the rate (1.5 periods, so a slightly late frame does not cause a double send).
         self.fallback_s = 1.5 * self.period_s
         self.stream = O.Stream.OFF
-        self.flog = FlightLog()
+        self.flog = FlightLog(log_dir)
         self.mission_t0: float | None = None
         self.anchor_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.last_sp: C.AttitudeSetpoint | None = None
         self.last_send_mono = -math.inf
         self.last_hb_mono = -math.inf
         self.last_status_mono = -math.inf
+        self.last_timesync_mono = -math.inf
         self.stale_holding = False
         self.signal_received: int | None = None
         self.conflict: str | None = None
         self.finish: O.Finish | None = None
         self.interventions = 0
-        self.latencies_s: list[float] = []
-        self.send_times_s: list[float] = []
+        self.setpoints_sent = 0
+        self.latencies_s: deque[float] = deque(maxlen=_SAMPLE_CAP)  # raw, for benchmarks
+        self.send_times_s: deque[float] = deque(maxlen=_SAMPLE_CAP)
+        self.compute_hist = StreamingHistogram()  # telemetry drain -> setpoint sent [s]
+        self.loop_hist = StreamingHistogram()  # loop latency on the vehicle clock [s]
+        self.timesync_bad = 0
+        self._timesync_pending: dict[int, float] = {}
+        self._new_latency: float | None = None
+        self._output_valid: bool | None = None
+        self._send_fail_since: float | None = None
+        self.send_failures = 0
+        self._last_send_error = ""
+        self.exceptions = 0
+        self.first_exception: str | None = None
+        self._statustext = C.StatusTextAssembler()
+        self.vehicle_texts: deque[tuple[float, int, str]] = deque(maxlen=50)
+        self._last_warning: tuple[float, str] | None = None
+        self.estimator_flags: int | None = None
         self._arrival_mono = 0.0
         self._last_cmd: AttitudeCommand | None = None
         self._last_ref: Reference | None = None
+        self._last_rel: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
         self._last_internals: dict[str, float] = {}
-        self._fence = mission.geofence
         self._status_tty = bool(getattr(self.status_out, "isatty", lambda: False)())
         self._status_len = 0
         self._run_start_mono: float | None = None
 
     # ================================================================== main loop
     def run(self) -> FlightResult:
-        """Fly the mission; always returns (never raises for link or vehicle problems)."""
+        """Fly the mission; always returns (never raises), and always closes the logs."""
         self._say(f"waiting for vehicle {self.cfg.sysid} on {self.cfg.url}")
         self._run_start_mono = self.mono()
         old = self._install_signals()
         try:
             while self.finish is None:
-                self._step()
+                try:
+                    self._step()
+                except KeyboardInterrupt:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - any fault must hand the vehicle back
+                    self._internal_error(exc)
         except KeyboardInterrupt:
             # a second signal (or Ctrl-C outside our handler): ask for the hand-back once
             # more if it was not sent yet, then exit without waiting for its confirmation
             if self.signal_received is None:
                 self.signal_received = signal.SIGINT
-            self._handle_signal(self.mono())
+            try:
+                self._handle_signal(self.mono())
+            except Exception as exc:  # noqa: BLE001
+                self._note_exception(exc)
             if self.finish is None:
                 code = (
                     O.ExitCode.SIGTERM
@@ -276,6 +381,41 @@ class Daemon:
             self._restore_signals(old)
         return self._wrap_up()
 
+    def _note_exception(self, exc: BaseException) -> str:
+        self.exceptions += 1
+        where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        loc = f" at {Path(where.filename).name}:{where.lineno} in {where.name}" if where else ""
+        text = f"{type(exc).__name__}: {exc}{loc}"
+        if self.first_exception is None:
+            self.first_exception = text
+        return text
+
+    def _internal_error(self, exc: Exception) -> None:
+        """An exception escaped one loop iteration: hand the vehicle back and end with 17."""
+        text = self._note_exception(exc)
+        if self.exceptions <= 3:
+            self._event(f"INTERNAL ERROR: {text}")
+        if self.exceptions > 50:  # the hand-back itself keeps failing: stop now
+            self.stream = O.Stream.OFF
+            self.finish = O.Finish(
+                O.ExitCode.INTERNAL_ERROR,
+                f"internal error ({self.first_exception}); the hand-back kept failing "
+                f"({self.exceptions} exceptions): PX4's offboard-loss failsafe has the vehicle",
+            )
+            return
+        if self.sm.phase is O.Phase.ABORTING:
+            return  # already handing back; the loop carries on with the hold stream
+        reason = f"internal error ({text})"
+        mode = self._safe_mode("AUTO.LOITER")
+        self._do(
+            self.sm.handle(
+                O.Abort(self.mono(), reason, mode, O.ExitCode.INTERNAL_ERROR, O.Stream.HOLD)
+            )
+        )
+        if self.finish is None and self.sm.phase not in (O.Phase.ABORTING, O.Phase.LANDING):
+            self.stream = O.Stream.OFF
+            self.finish = O.Finish(O.ExitCode.INTERNAL_ERROR, reason)
+
     def _step(self) -> None:
         """One iteration: wait for data, ingest, act, stream, supervise."""
         now = self.mono()
@@ -283,6 +423,7 @@ class Daemon:
         self.link.wait(max(0.0, min(timeout, 0.05)))
         now = self.mono()
         new_att = False
+        self._output_valid = None
         for msg in self.link.drain():
             new_att |= self._ingest(msg, now)
         now = self.mono()
@@ -296,8 +437,9 @@ class Daemon:
         ):
             self._resend(now)
         if now - self.last_hb_mono >= 1.0:
-            self.link.send(self.codec.heartbeat())
+            self._tx(self.codec.heartbeat())
             self.last_hb_mono = now
+        self._probe_latency(now)
         self._supervise(now)
         self._do(self.sm.handle(O.Tick(now, self.tel.t_boot_s, self._telemetry_ok(now))))
         self._status(now)
@@ -311,11 +453,28 @@ class Daemon:
             d = min(d, p)
         return d
 
+    def _tx(self, msg: Any) -> bool:
+        """Send one message; a failing link is noted (the supervisor acts on it), not raised."""
+        try:
+            self.link.send(msg)
+        except Exception as exc:  # noqa: BLE001 - serial unplugged, socket closed, ...
+            self.send_failures += 1
+            if self._send_fail_since is None:
+                self._send_fail_since = self.mono()
+                self._last_send_error = f"{type(exc).__name__}: {exc}"
+                self._event(f"link send failed: {self._last_send_error}")
+            return False
+        self._send_fail_since = None
+        return True
+
     # ================================================================== telemetry in
     def _ingest(self, msg: Any, now: float) -> bool:
         """Route one received message; True if it was an accepted attitude sample."""
-        src = msg.get_srcSystem()
-        rec = C.decode(msg)
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        verdict = self.ident.classify(getattr(msg, "_src_addr", None), src, comp)
+        if verdict is LinkVerdict.FOREIGN:
+            return False  # another address after the lock: never heard, never answered
+        rec = C.decode_checked(msg)
         if rec is None:
             return False
         if isinstance(rec, C.ForeignSetpoint):
@@ -336,13 +495,17 @@ class Daemon:
                     now, f"another onboard controller uses our ids {rec.sysid}/{rec.compid}"
                 )
                 return False
+            if verdict is LinkVerdict.OTHER_IDS:
+                return False
             if rec.compid == 1 or rec.autopilot != C.MAV_AUTOPILOT_INVALID:
                 prev_mode = self.sm.mode
                 if src == self.cfg.sysid and prev_mode and rec.mode != prev_mode:
                     self._event(f"vehicle mode {prev_mode} -> {rec.mode}")
                 self._do(self.sm.handle(O.HeartbeatSeen(now, rec)))
+                if not self.ident.locked and self.sm.vehicle is not None:
+                    self._lock_link(getattr(msg, "_src_addr", None), rec)
             return False
-        if src != self.cfg.sysid:
+        if verdict is LinkVerdict.OTHER_IDS or src != self.cfg.sysid:
             return False
         if isinstance(rec, C.AttitudeFrd):
             ok = self.tel.on_attitude(rec, now)
@@ -359,6 +522,10 @@ class Daemon:
             self._arrival_mono = now
             self._flush_tel_events()
             return ok
+        if isinstance(rec, C.BadTelemetry):
+            self.tel.on_bad(rec, now)
+            self._flush_tel_events()
+            return False
         if isinstance(rec, C.CommandAck):
             if rec.target_system in (0, self.cfg.own_sysid):
                 self._do(self.sm.handle(O.AckReceived(now, rec)))
@@ -371,7 +538,77 @@ class Daemon:
             self._do(self.sm.handle(O.VersionReceived(now, rec)))
         elif isinstance(rec, C.ExtendedSysState):
             self._do(self.sm.handle(O.LandedState(now, rec.landed_state)))
+        elif isinstance(rec, C.StatusTextChunk):
+            self._on_statustext(rec, now)
+        elif isinstance(rec, C.Timesync):
+            self._on_timesync(rec)
+        elif isinstance(rec, C.EstimatorStatus):
+            self._on_estimator_status(rec)
         return False
+
+    def _lock_link(self, addr: Any, hb: C.Heartbeat) -> None:
+        """The vehicle is identified: from now on only its address and ids are heard."""
+        self.ident.lock(addr, hb.sysid, hb.compid)
+        lock = getattr(self.link, "lock_peer", None)
+        if lock is not None:
+            lock(addr)
+        where = f" at {addr[0]}:{addr[1]}" if isinstance(addr, tuple) and len(addr) >= 2 else ""
+        self._event(f"link locked to system {hb.sysid} component {hb.compid}{where}")
+
+    def _on_statustext(self, c: C.StatusTextChunk, now: float) -> None:
+        done = self._statustext.add(c)
+        if done is None:
+            return
+        sev, text = done
+        text = "".join(ch if ch.isprintable() else "?" for ch in text)[:400]
+        name = C.SEVERITY_NAMES[sev] if 0 <= sev < len(C.SEVERITY_NAMES) else str(sev)
+        self.vehicle_texts.append((self.tel.t_boot_s, sev, text))
+        if sev <= 4:  # WARNING or worse: a refusal's likely reason
+            self._last_warning = (now, text)
+        self._event(f"vehicle [{name}]: {text}")
+
+    def _on_timesync(self, ts: C.Timesync) -> None:
+        if ts.tc1_ns == 0:
+            return  # the vehicle's own request (PX4 estimates its offset): not ours
+        sent = self._timesync_pending.pop(ts.ts1_ns, None)
+        if sent is None:
+            return  # an answer to someone else's request
+        lat = (ts.tc1_ns - ts.ts1_ns) * 1e-9
+        if not (0.0 <= lat < 3600.0):
+            self.timesync_bad += 1  # a vehicle clock behind our newest telemetry: nonsense
+            return
+        self.loop_hist.add(lat)
+        self._new_latency = lat
+
+    def _probe_latency(self, now: float) -> None:
+        """TIMESYNC probe carrying our newest telemetry time: the answer's tc1 - ts1 is the
+        loop latency on the vehicle clock (telemetry stamped -> our answer at the vehicle)."""
+        if (
+            not self.tel.ready
+            or now - self.last_timesync_mono < self.cfg.timesync_interval_s
+            or self.sm.phase
+            not in (O.Phase.PRESTREAM, O.Phase.OFFBOARD, O.Phase.ARM, O.Phase.MISSION)
+        ):
+            return
+        self.last_timesync_mono = now
+        ts1 = max(1, int(round(self.tel.t_boot_s * 1e9)))
+        if len(self._timesync_pending) > 32:
+            self._timesync_pending.pop(next(iter(self._timesync_pending)))
+        self._timesync_pending[ts1] = now
+        self._tx(self.codec.timesync_request(ts1))
+
+    def _on_estimator_status(self, es: C.EstimatorStatus) -> None:
+        prev, self.estimator_flags = self.estimator_flags, es.flags
+        if prev is None or prev == es.flags:
+            return
+        lost = prev & C.ESTIMATOR_NEEDED_FLAGS & ~es.flags
+        bad = es.flags & (C.ESTIMATOR_GPS_GLITCH | C.ESTIMATOR_ACCEL_ERROR) & ~prev
+        if lost or bad:
+            self._event(
+                f"estimator status flags 0x{prev:x} -> 0x{es.flags:x}"
+                + (f" (lost 0x{lost:x})" if lost else "")
+                + (f" (fault 0x{bad:x})" if bad else "")
+            )
 
     def _on_param(self, p: C.ParamValue) -> None:
         if p.name == "COM_OF_LOSS_T" and p.value < self.cfg.stale_abort_s:
@@ -423,19 +660,16 @@ class Daemon:
         else:  # HOLD, or MISSION while telemetry is stale
             sp = C.level_setpoint(t_ms, state.euler_rad[2], self.thrust.hover_thrust_norm)
         self._send_setpoint(sp, now)
-        self.latencies_s.append(self.mono() - self._arrival_mono)
+        lat = self.mono() - self._arrival_mono
+        self.latencies_s.append(lat)
+        self.compute_hist.add(lat)
         return True
 
     def _mission_setpoint(self, state: VehicleState, t_ms: int) -> C.AttitudeSetpoint:
         assert self.mission_t0 is not None
-        t_m = state.t_s - self.mission_t0
-        if t_m < -0.5:  # the vehicle clock went backwards (reboot / estimator restart)
-            self._abort_in_flight(
-                f"vehicle clock went back {-t_m:.2f} s before the mission start (reboot?)",
-                O.ExitCode.FLIGHT_ABORTED,
-            )
-            return C.level_setpoint(t_ms, state.euler_rad[2], self.thrust.hover_thrust_norm)
-        r = self.ref.sample(max(0.0, t_m))
+        # accepted telemetry times strictly increase (the gates), so mission time does too
+        t_m = max(0.0, state.t_s - self.mission_t0)
+        r = self.ref.sample(t_m)
         ax, ay, az = self.anchor_enu
         ref = Reference(
             state.t_s,
@@ -458,29 +692,24 @@ class Daemon:
         )
         if events:
             self.interventions += 1
-            for e in events:
-                self._event(e)
-        if not cmd.valid or "invalid_command_replaced_by_level_hover" in events:
-            self.invalid_streak += 1
-            if self.invalid_streak * self.period_s > self.max_invalid_s:
-                self._abort_in_flight(
-                    f"controller output invalid for {self.invalid_streak} steps",
-                    O.ExitCode.CONTROLLER_FAULT,
-                )
-        else:
-            self.invalid_streak = 0
+            if self.interventions <= 50 or self.interventions % 100 == 0:
+                for e in events:
+                    self._event(e)
+        self._output_valid = cmd.valid and "invalid_command_replaced_by_level_hover" not in events
         self._last_cmd, self._last_ref = cmd, r
         self._last_internals = dict(self.position.internals())
+        p = state.pos_enu_m
+        self._last_rel = ((p[0] - ax, p[1] - ay, p[2] - az), r.pos_enu_m)
         self._log_row(state, t_m, r, cmd, sp, bool(events))
         if t_m >= self.t_end_s:
             self._do(self.sm.handle(O.MissionDone(self.mono())))
-        self._check_fence(state)
         return sp
 
     def _send_setpoint(self, sp: C.AttitudeSetpoint, now: float) -> None:
-        self.link.send(self.codec.set_attitude_target(sp))
+        self._tx(self.codec.set_attitude_target(sp))
         self.last_sp = sp
         self.last_send_mono = now
+        self.setpoints_sent += 1
         self.send_times_s.append(self.mono())
         self._do(self.sm.handle(O.SetpointSent(now, self.tel.t_boot_s)))
 
@@ -560,80 +789,48 @@ class Daemon:
         if phase in (O.Phase.LANDING, O.Phase.ABORTING) and self.tel.age_s(now) > self.link_dead_s:
             self._do(self.sm.handle(O.LinkDead(now, self.tel.age_s(now))))
             return
-        flying_phases = (O.Phase.PRESTREAM, O.Phase.OFFBOARD, O.Phase.ARM, O.Phase.MISSION)
-        if phase not in flying_phases or not self.tel.ready:
-            return
-        age = self.tel.age_s(now)
-        if age > self.cfg.stale_abort_s:
-            mode = self._safe_mode(self.cfg.link_loss_mode)
-            self._do(
-                self.sm.handle(
-                    O.Abort(
-                        now,
-                        f"telemetry lost for {age:.2f} s",
-                        mode,
-                        O.ExitCode.LINK_LOST,
-                        O.Stream.OFF,
-                        wait_landed=False,
-                    )
-                )
-            )
-        elif age > self.cfg.stale_hold_s:
-            if not self.stale_holding:
-                self.stale_holding = True
-                self._event(f"telemetry stale ({age:.2f} s): holding level at hover thrust")
-        elif self.stale_holding:
-            self.stale_holding = False
-            self._event("telemetry fresh again: resuming the mission")
+        in_mission = phase is O.Phase.MISSION and self._last_rel is not None
+        ob = Observation(
+            phase=phase,
+            armed=self.sm.armed,
+            telemetry_ready=self.tel.ready,
+            telemetry_age_s=self.tel.age_s(now),
+            vehicle_t_s=self.tel.t_boot_s,
+            altitude_m=self._altitude_m(),
+            rejecting_since_s=self.tel.rejecting_since_s,
+            clock_fault=self.tel.clock_fault,
+            send_failing_since_s=self._send_fail_since,
+            latency_s=self._new_latency,
+            output_valid=self._output_valid,
+            pos_rel_enu_m=self._last_rel[0] if in_mission else None,
+            ref_rel_enu_m=self._last_rel[1] if in_mission else None,
+        )
+        self._new_latency = None
+        self._apply(self.sup.update(now, ob), now)
 
-    def _check_fence(self, s: VehicleState) -> None:
-        if self.sm.phase is not O.Phase.MISSION:
-            return
-        e, n, u = (s.pos_enu_m[i] - self.anchor_enu[i] for i in range(3))
-        m = self.cfg.fence_margin_m
-        why: str | None = None
-        if self._fence is not None:
-            if u > self._fence.max_altitude_m + m:
-                why = f"altitude {u:.2f} m above the fence's {self._fence.max_altitude_m:g} m"
+    def _apply(self, d: Decision, now: float) -> None:
+        for e in d.events:
+            self._event(e)
+        self.stale_holding = d.verdict is Verdict.HOLD or (
+            self.sup.holding and d.verdict is not Verdict.ABORT
+        )
+        if d.verdict is Verdict.REANCHOR:
+            self.tel.reanchor()
+        elif d.verdict is Verdict.ABORT:
+            if d.code == O.ExitCode.LINK_LOST and self._send_fail_since is not None:
+                reason = f"{d.reason} ({self._last_send_error})"
             else:
-                r_e = e - math.copysign(min(abs(e), m), e)
-                r_n = n - math.copysign(min(abs(n), m), n)
-                why = self._fence.horizontal_violation(r_e, r_n)
-        else:
-            if u > self.cfg.fence_max_alt_m + m:
-                why = f"altitude {u:.2f} m above {self.cfg.fence_max_alt_m:g} m"
-            elif math.hypot(e, n) > self.cfg.fence_radius_m + m:
-                why = (
-                    f"{math.hypot(e, n):.2f} m from the start, "
-                    f"fence radius {self.cfg.fence_radius_m:g} m"
-                )
-        if why is not None:
-            self._do(
-                self.sm.handle(
-                    O.Abort(
-                        self.mono(),
-                        f"geofence exit: {why}",
-                        "AUTO.LAND",
-                        O.ExitCode.GEOFENCE,
-                        O.Stream.HOLD,
-                        True,
-                    )
-                )
-            )
-
-    def _abort_in_flight(self, reason: str, code: O.ExitCode) -> None:
-        """Hand the vehicle to LOITER (LAND below 0.5 m) and end with ``code``."""
-        mode = self._safe_mode("AUTO.LOITER")
-        self._do(self.sm.handle(O.Abort(self.mono(), reason, mode, code, O.Stream.HOLD)))
+                reason = d.reason
+            self._do(self.sm.handle(O.Abort(now, reason, d.mode, d.code, d.stream, d.wait_landed)))
 
     def _altitude_m(self) -> float:
         st = self.tel.vehicle_state()
-        if st is None:
+        if st is None or self.mission_t0 is None:
             return 0.0
         return st.pos_enu_m[2] - self.anchor_enu[2]
 
     def _safe_mode(self, preferred: str) -> str:
-        return "AUTO.LAND" if self._altitude_m() < LAND_BELOW_M else preferred
+        return self.sup.safe_mode(preferred, self._altitude_m())
 
     def _handle_signal(self, now: float) -> None:
         sig = self.signal_received
@@ -676,7 +873,14 @@ class Daemon:
             elif isinstance(a, O.Status):
                 self._event(a.text)
             elif isinstance(a, O.Finish):
-                self.finish = a
+                self.finish = self._with_vehicle_reason(a)
+
+    def _with_vehicle_reason(self, f: O.Finish) -> O.Finish:
+        """A refusal names the vehicle's last warning (STATUSTEXT) from the last 5 s."""
+        w = self._last_warning
+        if f.code in _REFUSALS and w is not None and self.mono() - w[0] <= 5.0:
+            return O.Finish(f.code, f'{f.message}; vehicle said: "{w[1]}"')
+        return f
 
     def _send_command(self, a: O.SendCommand) -> None:
         if a.kind == "set_mode":
@@ -687,13 +891,13 @@ class Daemon:
             msg = self.codec.arm_disarm(False)
         else:
             raise ValueError(f"unknown command kind {a.kind!r}")
-        self.link.send(msg)
+        self._tx(msg)
 
     def _send_requests(self, a: O.SendRequests) -> None:
         if a.version:
-            self.link.send(self.codec.request_message(C.MSG_ID_AUTOPILOT_VERSION))
+            self._tx(self.codec.request_message(C.MSG_ID_AUTOPILOT_VERSION))
         for name in a.params:
-            self.link.send(self.codec.param_request_read(name))
+            self._tx(self.codec.param_request_read(name))
         if a.intervals:
             rate = self.cfg.rate_hz
             for mid, hz in (
@@ -701,7 +905,7 @@ class Daemon:
                 (C.MSG_ID_LOCAL_POSITION_NED, rate),
                 (C.MSG_ID_EXTENDED_SYS_STATE, 5.0),
             ):
-                self.link.send(self.codec.set_message_interval(mid, hz))
+                self._tx(self.codec.set_message_interval(mid, hz))
 
     def _start_mission(self) -> None:
         st = self.tel.vehicle_state()
@@ -787,7 +991,7 @@ class Daemon:
         while self.sm.armed and self.mono() < deadline:
             now = self.mono()
             if now >= next_send:
-                self.link.send(self.codec.arm_disarm(False))
+                self._tx(self.codec.arm_disarm(False))
                 next_send = now + 0.5
             self.link.wait(0.05)
             for msg in self.link.drain():
@@ -800,17 +1004,39 @@ class Daemon:
             )
 
     def _wrap_up(self) -> FlightResult:
+        """Disarm after a refusal, write summary / logs (always closed), build the result."""
         assert self.finish is not None
-        self._clear_status()
-        if self.finish.code != O.ExitCode.OK:
-            self._ensure_disarmed()
+        try:
+            self._clear_status()
+            if self.finish.code != O.ExitCode.OK:
+                self._ensure_disarmed()
+        except Exception as exc:  # noqa: BLE001
+            self._note_exception(exc)
         code, message = self.finish.code, self.finish.message
-        self._event(f"exit {int(code)} ({code.name}): {message}")
-        summary = self.summary(code, message)
+        try:
+            self._event(f"exit {int(code)} ({code.name}): {message}")
+        except Exception as exc:  # noqa: BLE001
+            self._note_exception(exc)
+        summary: dict[str, Any] = {
+            "exit_code": int(code),
+            "exit_name": code.name,
+            "message": message,
+        }
+        try:
+            summary = self.summary(code, message)
+        except Exception as exc:  # noqa: BLE001
+            summary["summary_error"] = self._note_exception(exc)
+        finally:
+            try:
+                self.flog.close()
+            except Exception as exc:  # noqa: BLE001
+                summary["log_error"] = f"{type(exc).__name__}: {exc}"
         if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            self.flog.save(self.log_dir)
-            write_summary(self.log_dir / "summary.json", summary)
+            try:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                write_summary(self.log_dir / "summary.json", summary)
+            except OSError as exc:
+                print(f"cannot write summary.json: {exc}", file=self.status_out, flush=True)
         return FlightResult(code, message, summary)
 
     def summary(self, code: O.ExitCode, message: str) -> dict[str, Any]:
@@ -821,10 +1047,11 @@ class Daemon:
         m = None
         if onset is not None and hold is not None and arr["t_s"].size:
             m = step_metrics(arr, onset, hold.pos_enu_m, t_end_s=self.t_end_s)
-        lat = sorted(self.latencies_s)
+        ch, lh = self.compute_hist, self.loop_hist
+        sup = self.sup.cfg
 
-        def pct(v: list[float], q: float) -> float | None:
-            return v[min(len(v) - 1, int(q * len(v)))] if v else None
+        def ms(v: float | None) -> float | None:
+            return None if v is None else v * 1e3
 
         return {
             "scenario": self.mission.name,
@@ -842,7 +1069,11 @@ class Daemon:
             "metrics": m["metrics"] if m else None,
             "max_tilt_deg": m["max_tilt_deg"] if m else None,
             "chattering": None,
-            "metrics_note": None if m else "no telemetry after the step onset",
+            "metrics_note": (
+                (None if m else "no telemetry after the step onset")
+                if self.flog.decimation == 1
+                else f"metrics from every {self.flog.decimation}th row (bounded memory)"
+            ),
             "link": {
                 "url": self.cfg.url,
                 "vehicle_sysid": self.cfg.sysid,
@@ -852,15 +1083,56 @@ class Daemon:
                     "hover_thrust_norm": self.thrust.hover_thrust_norm,
                     "source": self.thrust.source,
                 },
-                "setpoints_sent": len(self.send_times_s),
+                "setpoints_sent": self.setpoints_sent,
                 "interventions": self.interventions,
                 "telemetry_rejected": self.tel.rejected,
-                "latency_p50_ms": (pct(lat, 0.5) or 0.0) * 1e3 if lat else None,
-                "latency_p99_ms": (pct(lat, 0.99) or 0.0) * 1e3 if lat else None,
+                "telemetry_duplicates": self.tel.duplicates,
+                "estimator_resets": self.tel.estimator_resets,
+                "latency_p50_ms": ms(ch.quantile(0.5)),
+                "latency_p99_ms": ms(ch.quantile(0.99)),
                 "frame_synced": self.trigger.synced,
+                "locked_peer": (
+                    list(self.ident.address) if isinstance(self.ident.address, tuple) else None
+                ),
+                "dropped_foreign_address": self.ident.dropped_foreign_address
+                + int(getattr(self.link, "dropped_foreign", 0)),
+                "dropped_other_ids": self.ident.dropped_other_ids,
+                "rejected_unsigned": int(getattr(self.link, "rejected_unsigned", 0)),
+                "send_failures": self.send_failures,
+                "exceptions": self.exceptions,
+                "first_exception": self.first_exception,
             },
-            "events": [f"{t:.3f} {e}" for t, e in self.flog.events[-200:]],
+            "latency_guard": {
+                "limit_ms": ms(sup.latency_limit_s) if math.isfinite(sup.latency_limit_s) else None,
+                "window": sup.latency_window,
+                "measured": lh.count,
+                "p50_ms": ms(lh.quantile(0.5)),
+                "p99_ms": ms(lh.quantile(0.99)),
+                "max_ms": ms(lh.max if lh.count else None),
+                "invalid_answers": self.timesync_bad,
+                "note": None
+                if lh.count
+                else "the vehicle answered no TIMESYNC: loop latency not measured",
+            },
+            "tracking": {
+                "max_error_m": self.sup.max_track_error_m,
+                "bound_m": sup.tracking_error_m,
+                "time_s": sup.tracking_time_s,
+            },
+            "vehicle_messages": [
+                {"t_s": t if math.isfinite(t) else None, "severity": sev, "text": text}
+                for t, sev, text in self.vehicle_texts
+            ],
+            "events": [f"{t:.3f} {e}" for t, e in list(self.flog.events)[-200:]],
+            "events_dropped": self.flog.events_dropped,
         }
 
 
-__all__ = ["Daemon", "DaemonConfig", "FlightResult", "mission_end", "offboard_quad_config"]
+__all__ = [
+    "Daemon",
+    "DaemonConfig",
+    "FlightResult",
+    "latency_limit_for",
+    "mission_end",
+    "offboard_quad_config",
+]

@@ -1,7 +1,8 @@
 """Flight log of the offboard daemon: controller internals per control step, and summary.json.
 
-``FlightLog`` collects one row per computed setpoint (mission time, reference, state,
-attitude/thrust command, alpha, s, ...) and writes ``flight.npz`` and ``flight.csv``.
+``FlightLog`` takes one row per computed setpoint (mission time, reference, state,
+attitude/thrust command, alpha, s, ...) and, only with a log directory, streams it to
+``flight.csv`` / ``flight.npz``; memory stays bounded however long the flight.
 :func:`flight_summary` builds ``summary.json`` with the metrics schema of
 ``sitl-plant sim --json`` (per axis reach_s / overshoot_pct / sse_m / rms_m, max_tilt_deg).
 
@@ -26,6 +27,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -66,24 +69,122 @@ BASE_COLUMNS = (
 )
 
 
-class FlightLog:
-    """Row store; internals keys are added as columns the first time they appear."""
+class StreamingHistogram:
+    """Quantiles of a positive quantity in fixed memory (log-spaced bins).
 
-    def __init__(self) -> None:
-        self.rows: list[dict[str, float]] = []
+    Bins are ``rel`` wide in relative terms from ``lo`` to ``hi`` (values outside are
+    clamped into the end bins, and the exact min / max are kept), so a quantile is
+    honest to within ``rel`` (1 % by default) whatever the number of samples.
+    """
+
+    def __init__(self, lo: float = 1e-6, hi: float = 1e3, rel: float = 0.01):
+        self.lo, self.rel = lo, rel
+        self._log_step = math.log1p(rel)
+        self.n_bins = int(math.ceil(math.log(hi / lo) / self._log_step)) + 1
+        self.bins = np.zeros(self.n_bins, dtype=np.int64)
+        self.count = 0
+        self.min = math.inf
+        self.max = -math.inf
+
+    def add(self, v: float) -> None:
+        """Add one sample (non-finite samples are ignored)."""
+        if not math.isfinite(v):
+            return
+        self.count += 1
+        self.min = min(self.min, v)
+        self.max = max(self.max, v)
+        k = 0 if v <= self.lo else int(math.log(v / self.lo) / self._log_step)
+        self.bins[min(self.n_bins - 1, max(0, k))] += 1
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q`` quantile (0..1), None without samples; within ``rel`` of the exact one."""
+        if self.count == 0:
+            return None
+        target = q * (self.count - 1)
+        cum = np.cumsum(self.bins)
+        k = int(np.searchsorted(cum, target + 1, side="left"))
+        mid = self.lo * math.exp((k + 0.5) * self._log_step)  # geometric bin centre
+        return min(self.max, max(self.min, mid))
+
+
+#: columns kept (in memory, decimated when long) for the summary's metrics
+_METRIC_COLUMNS = (
+    "t_s",
+    "t_mission_s",
+    "pos_enu_m_x",
+    "pos_enu_m_y",
+    "pos_enu_m_z",
+    "ref_pos_enu_m_x",
+    "ref_pos_enu_m_y",
+    "ref_pos_enu_m_z",
+    "euler_rad_phi",
+    "euler_rad_theta",
+    "euler_rad_psi",
+)
+
+
+class FlightLog:
+    """Rows of the flight, in bounded memory.
+
+    With ``log_dir`` every row is streamed to disk as it comes (``flight.csv`` and a
+    raw float64 ``flight.rows`` file that :meth:`close` turns into ``flight.npz``), and
+    events to ``events.txt``. Without it, no row is stored at all except the few metric
+    columns in a fixed-size buffer (``max_rows``; when it fills, every other row is
+    dropped and only every 2nd, 4th, ... row is kept: ``decimation``). The in-memory
+    event list keeps the last ``max_events`` (``events_dropped`` counts the rest).
+    Columns are fixed by the first row (controller internals included); later unknown
+    keys are ignored.
+    """
+
+    def __init__(self, log_dir: Path | None = None, max_rows: int = 65536, max_events: int = 2000):
+        self.log_dir = Path(log_dir) if log_dir is not None else None
         self.extra: list[str] = []
-        self.events: list[tuple[float, str]] = []
+        self.events: deque[tuple[float, str]] = deque(maxlen=max_events)
+        self.events_dropped = 0
+        self.n_rows = 0
+        self.max_rows = max_rows
+        self.decimation = 1
+        self._buf = np.full((max_rows, len(_METRIC_COLUMNS)), np.nan)
+        self._n_buf = 0
+        self._cols: list[str] | None = None
+        self._csv = self._rows = self._events = None
+        self._writer = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            self._events = open(self.log_dir / "events.txt", "w")  # noqa: SIM115
 
     def append(self, row: dict[str, float]) -> None:
         """Add one row (missing columns become NaN)."""
-        for k in row:
-            if k not in BASE_COLUMNS and k not in self.extra:
-                self.extra.append(k)
-        self.rows.append(row)
+        if self._cols is None:
+            self.extra = [k for k in row if k not in BASE_COLUMNS]
+            self._cols = list(BASE_COLUMNS) + self.extra
+            if self.log_dir is not None:
+                self._csv = open(self.log_dir / "flight.csv", "w", newline="")  # noqa: SIM115
+                self._writer = csv.writer(self._csv)
+                self._writer.writerow(self._cols)
+                self._rows = open(self.log_dir / "flight.rows", "wb")  # noqa: SIM115
+        vals = [float(row.get(c, math.nan)) for c in self._cols]
+        if self._writer is not None:
+            self._writer.writerow([f"{v:.9g}" for v in vals])
+            self._rows.write(np.asarray(vals, dtype="<f8").tobytes())
+        if self.n_rows % self.decimation == 0:
+            if self._n_buf == self.max_rows:
+                self._buf[: self.max_rows // 2] = self._buf[::2]
+                self._n_buf = self.max_rows // 2
+                self.decimation *= 2
+            if self.n_rows % self.decimation == 0:
+                self._buf[self._n_buf] = [row.get(c, math.nan) for c in _METRIC_COLUMNS]
+                self._n_buf += 1
+        self.n_rows += 1
 
     def event(self, t_s: float, text: str) -> None:
         """Record a discrete event (failsafe, clamp, mode change) at time ``t_s``."""
+        if len(self.events) == self.events.maxlen:
+            self.events_dropped += 1
         self.events.append((t_s, text))
+        if self._events is not None:
+            self._events.write(f"{t_s:.3f}\t{text}\n")
+            self._events.flush()
 
     @property
     def columns(self) -> list[str]:
@@ -91,28 +192,44 @@ class FlightLog:
         return list(BASE_COLUMNS) + self.extra
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Column name -> ndarray (N,)."""
-        cols = self.columns
-        return {c: np.array([r.get(c, math.nan) for r in self.rows], dtype=float) for c in cols}
+        """The metric columns kept in memory: name -> ndarray (N,) (decimated if long)."""
+        b = self._buf[: self._n_buf]
+        return {c: b[:, i].copy() for i, c in enumerate(_METRIC_COLUMNS)}
+
+    def close(self) -> dict[str, Path]:
+        """Finish the files: flight.csv, flight.npz (from the streamed rows), events.txt."""
+        out: dict[str, Path] = {}
+        if self.log_dir is None:
+            return out
+        if self._events is not None:
+            self._events.close()
+            self._events = None
+            out["events"] = self.log_dir / "events.txt"
+        cols = self._cols or self.columns
+        if self._csv is not None:
+            self._csv.close()
+            self._rows.close()
+            self._csv = self._rows = self._writer = None
+        elif not (self.log_dir / "flight.csv").exists():
+            with open(self.log_dir / "flight.csv", "w", newline="") as fh:
+                csv.writer(fh).writerow(cols)
+        raw = self.log_dir / "flight.rows"
+        npz = self.log_dir / "flight.npz"
+        if raw.exists() and raw.stat().st_size:
+            data = np.memmap(raw, dtype="<f8", mode="r").reshape(-1, len(cols))
+            np.savez_compressed(npz, **{c: np.array(data[:, i]) for i, c in enumerate(cols)})
+            del data
+        else:
+            np.savez_compressed(npz, **{c: np.zeros(0) for c in cols})
+        raw.unlink(missing_ok=True)
+        out.update({"npz": npz, "csv": self.log_dir / "flight.csv"})
+        return out
 
     def save(self, log_dir: Path) -> dict[str, Path]:
-        """Write flight.npz and flight.csv (and events.txt) into ``log_dir``."""
-        log_dir.mkdir(parents=True, exist_ok=True)
-        arr = self.arrays()
-        npz = log_dir / "flight.npz"
-        np.savez_compressed(npz, **arr)
-        csv_path = log_dir / "flight.csv"
-        cols = self.columns
-        with open(csv_path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            for r in self.rows:
-                w.writerow([f"{r.get(c, math.nan):.9g}" for c in cols])
-        ev = log_dir / "events.txt"
-        with open(ev, "w") as fh:
-            for t, text in self.events:
-                fh.write(f"{t:.3f}\t{text}\n")
-        return {"npz": npz, "csv": csv_path, "events": ev}
+        """Compatibility: close the streamed files (``log_dir`` must be the one given)."""
+        if self.log_dir is None or Path(log_dir) != self.log_dir:
+            raise ValueError("FlightLog.save: rows are only kept when log_dir is given")
+        return self.close()
 
 
 def load_flight(log_dir: str | Path) -> dict[str, np.ndarray]:
@@ -165,5 +282,7 @@ def json_clean(o: Any) -> Any:
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:
-    """Write ``summary.json`` (NaN / inf become null)."""
-    path.write_text(json.dumps(json_clean(summary), indent=2, sort_keys=False) + "\n")
+    """Write ``summary.json`` atomically (temp file + rename; NaN / inf become null)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(json_clean(summary), indent=2, sort_keys=False) + "\n")
+    os.replace(tmp, path)

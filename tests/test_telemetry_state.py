@@ -40,17 +40,30 @@ def test_position_lagging_attitude_in_telemetry_time_is_stale():
     assert tel.age_s(0.5) == pytest.approx(0.6)
 
 
-def test_position_jump_rejected_then_reanchored():
-    tel = TelemetryState(TelemetryGates(max_speed_m_s=10.0, jump_margin_m=0.5, reanchor_after=3))
+def test_position_jump_rejected_and_never_reanchored_by_repetition():
+    """Repeating an impossible jump does not make it acceptable (issue 11, failure 3);
+    the allowance grows only with the vehicle time elapsed since the last accepted sample."""
+    tel = TelemetryState(TelemetryGates(max_speed_m_s=10.0, jump_margin_m=0.5))
     assert tel.on_position(pos(0.0), 0.0)
     assert tel.on_position(pos(0.1, 0.9), 0.1)  # 9 m/s: fine
-    assert not tel.on_position(pos(0.2, 5.0), 0.2)  # 41 m/s: rejected
-    assert tel.pos.pos_ned_m[0] == 0.9
-    assert not tel.on_position(pos(0.3, 5.0), 0.3)
-    assert tel.on_position(pos(0.4, 5.0), 0.4)  # third in a row: re-anchor
+    # x = 5.0: 4.1 m from the last accepted sample; allowed 10 m/s * dt + 0.5 m
+    assert not tel.on_position(pos(0.2, 5.0), 0.2)  # dt 0.1 s: 1.5 m allowed
+    assert not tel.on_position(pos(0.3, 5.0), 0.3)  # 2.5 m
+    assert not tel.on_position(pos(0.4, 5.0), 0.4)  # 3.5 m
+    assert tel.pos.pos_ned_m[0] == 0.9 and tel.rejecting_since_s == 0.2
+    assert tel.on_position(pos(0.5, 5.0), 0.5)  # 4.5 m allowed: physically possible now
+    assert tel.rejected == 3 and tel.rejecting_since_s is None
     ev = tel.take_events()
-    assert sum("rejected" in e for e in ev) == 2 and any("re-anchored" in e for e in ev)
-    assert tel.rejected == 3
+    assert sum("rejected" in e for e in ev) == 3 and not any("re-anchored" in e for e in ev)
+
+
+def test_1e30_positions_are_never_accepted():
+    tel = TelemetryState()
+    assert tel.on_position(pos(0.0), 0.0)
+    for k in range(1, 200):
+        assert not tel.on_position(pos(0.01 * k, 1e30), 0.01 * k)
+    assert tel.pos.pos_ned_m[0] == 0.0
+    assert tel.rejected == 199 and tel.rejecting_since_s == 0.01
 
 
 def test_velocity_jump_rejected():
@@ -124,11 +137,15 @@ def test_trigger_odometry_is_complete_but_not_evidence_of_lockstep():
 
 
 def test_trigger_follows_a_clock_that_went_back_after_reanchoring():
-    tel, trig = TelemetryState(TelemetryGates(reanchor_after=1)), FrameTrigger()
+    """Before a flight a clock fault re-anchors the gates (the supervisor says so)."""
+    tel, trig = TelemetryState(), FrameTrigger()
     tel.on_position(pos(5.0), 0.0)
     tel.on_attitude(att(5.0), 0.0)
     assert trig.should_act(tel, 0.0, True)
-    tel.on_position(pos(1.0), 0.01)  # re-anchored at once (reanchor_after=1)
+    assert not tel.on_position(pos(1.0), 0.01)  # 4 s back: a clock fault, rejected
+    assert "went back" in tel.clock_fault
+    tel.reanchor()
+    tel.on_position(pos(1.0), 0.01)
     tel.on_attitude(att(1.0), 0.01)
-    assert tel.vehicle_state().t_s == 1.0
+    assert tel.vehicle_state().t_s == 1.0 and not tel.clock_fault
     assert trig.should_act(tel, 0.01, True)

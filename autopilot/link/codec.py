@@ -172,7 +172,8 @@ class PositionNed:
 
 @dataclass(frozen=True, slots=True)
 class AttitudeFrd:
-    """ATTITUDE_QUATERNION: t_boot_s [s], q_frd_to_ned (w,x,y,z), rate_frd_rad_s [rad/s]."""
+    """ATTITUDE_QUATERNION: t_boot_s [s], q_frd_to_ned (w,x,y,z) as received (normalised
+    by the telemetry gates once its norm is checked), rate_frd_rad_s [rad/s]."""
 
     t_boot_s: float
     q_frd_to_ned: Quat
@@ -243,6 +244,93 @@ class AutopilotVersion:
         """'major.minor.patch' of a PX4-style flight_sw_version."""
         v = self.flight_sw_version
         return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}"
+
+
+@dataclass(frozen=True, slots=True)
+class BadTelemetry:
+    """Telemetry that cannot be used at all (non-finite, zero quaternion): counted."""
+
+    msg_type: str
+    t_boot_s: float
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class StatusTextChunk:
+    """One STATUSTEXT datagram: severity (MAV_SEVERITY), text, multi-chunk id / seq.
+
+    ``last`` is True when the chunk ends the text (NUL inside, or shorter than 50).
+    """
+
+    sysid: int
+    compid: int
+    severity: int
+    text: str
+    text_id: int = 0
+    chunk_seq: int = 0
+    last: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Timesync:
+    """TIMESYNC: tc1 = 0 is a request, else an answer echoing our ``ts1`` [ns]."""
+
+    tc1_ns: int
+    ts1_ns: int
+    target_system: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorStatus:
+    """ESTIMATOR_STATUS: time [s] and ESTIMATOR_STATUS_FLAGS."""
+
+    t_s: float
+    flags: int
+
+
+#: MAV_SEVERITY names (0 = EMERGENCY ... 7 = DEBUG)
+SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+#: ESTIMATOR_STATUS flags that must stay set while the daemon flies on the estimate
+ESTIMATOR_NEEDED_FLAGS = 1 | 2 | 4 | 8 | 32  # attitude, vel horiz/vert, pos horiz rel, vert abs
+ESTIMATOR_GPS_GLITCH = 1024
+ESTIMATOR_ACCEL_ERROR = 2048
+
+
+class StatusTextAssembler:
+    """Reassembles STATUSTEXT chunks (pure): PX4 splits texts > 50 chars into chunks
+    sharing one non-zero ``id`` with ``chunk_seq`` 0, 1, ...; id 0 is a single chunk.
+
+    :meth:`add` returns (severity, full text) when a text is complete, else None. At
+    most ``max_pending`` texts are kept incomplete (oldest dropped), each at most
+    ``max_chunks`` long, so a hostile sender cannot grow memory.
+    """
+
+    def __init__(self, max_pending: int = 8, max_chunks: int = 20):
+        self.max_pending, self.max_chunks = max_pending, max_chunks
+        self._pending: dict[tuple[int, int, int], list[str]] = {}
+
+    def add(self, c: StatusTextChunk) -> tuple[int, str] | None:
+        """Feed one chunk; the complete (severity, text) or None."""
+        if c.text_id == 0:
+            return c.severity, c.text
+        key = (c.sysid, c.compid, c.text_id)
+        parts = self._pending.get(key)
+        if c.chunk_seq == 0 or parts is None:
+            if c.chunk_seq != 0:
+                return None  # the start was lost: drop the fragment
+            parts = []
+            self._pending.pop(key, None)
+            self._pending[key] = parts
+            while len(self._pending) > self.max_pending:
+                self._pending.pop(next(iter(self._pending)))
+        if c.chunk_seq != len(parts):
+            self._pending.pop(key, None)  # a chunk was lost: drop the text
+            return None
+        parts.append(c.text)
+        if c.last or len(parts) >= self.max_chunks:
+            self._pending.pop(key, None)
+            return c.severity, "".join(parts)
+        return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -465,6 +553,14 @@ class Codec:
         """MAV_CMD_REQUEST_MESSAGE (e.g. AUTOPILOT_VERSION)."""
         return self.command_long(MAV_CMD_REQUEST_MESSAGE, (msg_id,))
 
+    def timesync_request(self, ts1_ns: int) -> mavlink2.MAVLink_timesync_message:
+        """TIMESYNC request (tc1 = 0); the vehicle answers with its clock in tc1 and ts1 echoed.
+
+        The daemon puts the vehicle time of its newest telemetry in ``ts1_ns``, so
+        ``tc1 - ts1`` of the answer is the loop latency on the vehicle clock.
+        """
+        return mavlink2.MAVLink_timesync_message(0, int(ts1_ns))
+
     def param_request_read(self, name: str) -> mavlink2.MAVLink_param_request_read_message:
         """PARAM_REQUEST_READ by name."""
         return mavlink2.MAVLink_param_request_read_message(
@@ -509,7 +605,22 @@ def _finite(*vals: float) -> bool:
 def decode(msg: mavlink2.MAVLink_message) -> object | None:
     """Typed record for the messages the daemon uses, else None.
 
-    Non-finite telemetry decodes to None (rejected at the boundary).
+    Non-finite telemetry (and a zero quaternion) decodes to None (rejected at the
+    boundary); :func:`decode_checked` returns a :class:`BadTelemetry` for it instead.
+    """
+    rec = decode_checked(msg)
+    return None if isinstance(rec, BadTelemetry) else rec
+
+
+def _quat_ok(q: tuple[float, ...]) -> bool:
+    return sum(c * c for c in q) > 1e-12
+
+
+def decode_checked(msg: mavlink2.MAVLink_message) -> object | None:
+    """As :func:`decode`, but unusable telemetry gives a :class:`BadTelemetry` record.
+
+    Quaternions are passed on as received (w, x, y, z), *not* normalised: the
+    telemetry gates reject a norm outside 1 +- 1e-3 (autopilot/supervisor.py).
     """
     t = msg.get_type()
     if t == "HEARTBEAT":
@@ -524,18 +635,16 @@ def decode(msg: mavlink2.MAVLink_message) -> object | None:
         )
     if t == "LOCAL_POSITION_NED":
         if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz):
-            return None
+            return BadTelemetry(t, msg.time_boot_ms * 1e-3, "non-finite position/velocity")
         return PositionNed(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
     if t == "ATTITUDE_QUATERNION":
         q = (msg.q1, msg.q2, msg.q3, msg.q4)
         rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if not _finite(*q, *rates):
-            return None
-        try:
-            qn = frames.quat_normalize(q)
-        except ValueError:
-            return None
-        return AttitudeFrd(msg.time_boot_ms * 1e-3, qn, rates)
+            return BadTelemetry(t, msg.time_boot_ms * 1e-3, "non-finite attitude")
+        if not _quat_ok(q):
+            return BadTelemetry(t, msg.time_boot_ms * 1e-3, "zero quaternion")
+        return AttitudeFrd(msg.time_boot_ms * 1e-3, q, rates)
     if t == "ODOMETRY":
         return _decode_odometry(msg)
     if t == "COMMAND_ACK":
@@ -557,6 +666,23 @@ def decode(msg: mavlink2.MAVLink_message) -> object | None:
         return ExtendedSysState(msg.landed_state)
     if t == "AUTOPILOT_VERSION":
         return AutopilotVersion(msg.capabilities, msg.flight_sw_version)
+    if t == "STATUSTEXT":
+        text = msg.text
+        if isinstance(text, (bytes, bytearray)):
+            text = bytes(text).decode("utf-8", "replace")
+        return StatusTextChunk(
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+            int(msg.severity),
+            text.split("\x00", 1)[0],
+            int(getattr(msg, "id", 0) or 0),
+            int(getattr(msg, "chunk_seq", 0) or 0),
+            "\x00" in text or len(text) < 50,
+        )
+    if t == "TIMESYNC":
+        return Timesync(int(msg.tc1), int(msg.ts1), int(getattr(msg, "target_system", 0) or 0))
+    if t == "ESTIMATOR_STATUS":
+        return EstimatorStatus(msg.time_usec * 1e-6, int(msg.flags))
     if t in _SETPOINT_TYPES:
         return ForeignSetpoint(
             msg.get_srcSystem(), msg.get_srcComponent(), t, getattr(msg, "target_system", 0)
@@ -574,21 +700,20 @@ def _decode_odometry(msg: mavlink2.MAVLink_message) -> Odometry | None:
     vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, *q)
     rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
     if not _finite(*vals, *rates):
-        return None
+        return BadTelemetry("ODOMETRY", msg.time_usec * 1e-6, "non-finite odometry")
     if msg.frame_id not in (mavlink2.MAV_FRAME_LOCAL_NED, 18):  # LOCAL_NED or ESTIM_NED
         return None  # a pose we cannot place in our local NED frame
-    try:
-        qn = frames.quat_normalize((q[0], q[1], q[2], q[3]))
-    except ValueError:
-        return None
+    q4 = (q[0], q[1], q[2], q[3])
+    if not _quat_ok(q4):
+        return BadTelemetry("ODOMETRY", msg.time_usec * 1e-6, "zero quaternion")
     vel: Vec3 = (msg.vx, msg.vy, msg.vz)
     if msg.child_frame_id in (_MAV_FRAME_BODY_FRD, _MAV_FRAME_BODY_NED):
-        vel = frames.quat_rotate(qn, vel)  # body FRD velocity -> NED
+        vel = frames.quat_rotate(frames.quat_normalize(q4), vel)  # body FRD velocity -> NED
     return Odometry(
         msg.time_usec * 1e-6,
         (msg.x, msg.y, msg.z),
         vel,
-        qn,
+        q4,
         rates,
         getattr(msg, "reset_counter", 0),
     )

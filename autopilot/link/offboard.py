@@ -58,6 +58,10 @@ class ExitCode(enum.IntEnum):
     LAND_FAILED = 11
     CONTROLLER_FAULT = 12
     ALREADY_ARMED = 13
+    TELEMETRY_IMPLAUSIBLE = 14
+    LATENCY = 15
+    NOT_FOLLOWING = 16
+    INTERNAL_ERROR = 17
     SIGINT = 130
     SIGTERM = 143
 
@@ -262,6 +266,10 @@ class HandoverConfig:
         Wait for the heartbeat to confirm a mode change / arming after ACCEPTED.
     land_timeout_s : float
         Wait for landed + disarmed after AUTO.LAND is confirmed (vehicle time).
+    wall_cap_factor : float
+        The ACK, confirmation and landing waits count **vehicle time** (so a lockstep
+        SITL that runs slower than the wall clock is not a failure) but never last more
+        than this many times their limit in wall time.
     params : tuple[str, ...]
         Parameters read during the handshake.
     """
@@ -277,6 +285,7 @@ class HandoverConfig:
     max_attempts: int = 3
     confirm_timeout_s: float = 3.0
     land_timeout_s: float = 60.0
+    wall_cap_factor: float = 10.0
     params: tuple[str, ...] = ("MPC_THR_HOVER", "COM_OF_LOSS_T")
 
 
@@ -286,9 +295,11 @@ class _Pending:
     arg: str
     command_id: int
     sent_at: float
+    sent_vt: float = float("-inf")  # vehicle time at sending [s]
     attempts: int = 1
     accepted: bool = False
     accepted_at: float = 0.0
+    accepted_vt: float = float("-inf")
     retry_at: float | None = None
 
 
@@ -393,7 +404,7 @@ class Handover:
 
     def _send(self, out: list[Action], kind: str, arg: str, now: float) -> None:
         cid = MAV_CMD_DO_SET_MODE if kind == "set_mode" else MAV_CMD_COMPONENT_ARM_DISARM
-        self.pending = _Pending(kind, arg, cid, now)
+        self.pending = _Pending(kind, arg, cid, now, self.last_vehicle_t)
         out.append(SendCommand(kind, arg))
 
     def _label(self, p: _Pending) -> str:
@@ -453,12 +464,12 @@ class Handover:
         if p is None or ack.command != p.command_id or p.accepted:
             return
         if ack.result == MAV_RESULT_ACCEPTED:
-            p.accepted, p.accepted_at = True, now
+            p.accepted, p.accepted_at, p.accepted_vt = True, now, self.last_vehicle_t
             out.append(Status(f"{self._label(p)}: ACCEPTED"))
             self._check_confirmations(now, out)
             return
         if ack.result == MAV_RESULT_IN_PROGRESS:
-            p.sent_at = now  # keep waiting
+            p.sent_at, p.sent_vt = now, self.last_vehicle_t  # keep waiting
             return
         if ack.result == MAV_RESULT_TEMPORARILY_REJECTED and p.attempts < self.cfg.max_attempts:
             out.append(Status(f"{self._label(p)}: TEMPORARILY_REJECTED, retrying"))
@@ -521,7 +532,7 @@ class Handover:
             if not done:
                 return
             out.append(Status(f"{self._label(p)}: no COMMAND_ACK, but the heartbeat confirms it"))
-            p.accepted, p.accepted_at = True, now
+            p.accepted, p.accepted_at, p.accepted_vt = True, now, self.last_vehicle_t
         if p.kind == "set_mode" and hb.mode == p.arg:
             self.pending = None
             self._mode_confirmed(p.arg, now, out)
@@ -675,8 +686,8 @@ class Handover:
         if self.land_confirmed_vehicle_t is not None:
             if (
                 ev.vehicle_t_s - self.land_confirmed_vehicle_t > c.land_timeout_s
-                or in_phase > 3 * c.land_timeout_s
-            ):
+                and in_phase > c.land_timeout_s
+            ) or in_phase > c.wall_cap_factor * c.land_timeout_s:
                 self.land_confirmed_vehicle_t = None
                 code = self.abort.code if self.abort is not None else ExitCode.LAND_FAILED
                 self._finish(
@@ -687,26 +698,50 @@ class Handover:
                     now,
                 )
 
+    def _waited(self, now: float, since: float, since_vt: float, limit_s: float) -> bool:
+        """True once ``limit_s`` has passed in vehicle time (and in wall time: a vehicle
+        clock running fast cannot hurry us), or ``wall_cap_factor`` times it in wall time.
+        Before any telemetry the vehicle clock is unknown and the wall clock counts."""
+        wall = now - since
+        if wall > self.cfg.wall_cap_factor * limit_s:
+            return True
+        if wall <= limit_s:
+            return False
+        if since_vt == float("-inf") or self.last_vehicle_t == float("-inf"):
+            return True
+        return self.last_vehicle_t - since_vt > limit_s
+
+    def _vehicle_wait(self, since_vt: float) -> str:
+        if since_vt == float("-inf") or self.last_vehicle_t == float("-inf"):
+            return "vehicle time unknown"
+        return f"{self.last_vehicle_t - since_vt:.1f} s vehicle time"
+
     def _tick_pending(self, now: float, out: list[Action]) -> None:
         p, c = self.pending, self.cfg
         if p is None:
             return
         if p.retry_at is not None:
             if now >= p.retry_at:
-                p.retry_at, p.sent_at = None, now
+                p.retry_at, p.sent_at, p.sent_vt = None, now, self.last_vehicle_t
                 p.attempts += 1
                 out.append(SendCommand(p.kind, p.arg))
             return
         if p.accepted:
-            if now - p.accepted_at > c.confirm_timeout_s:
-                self._command_failed(out, p, "ACCEPTED but the heartbeat never confirmed it", now)
+            if self._waited(now, p.accepted_at, p.accepted_vt, c.confirm_timeout_s):
+                self._command_failed(
+                    out,
+                    p,
+                    "ACCEPTED but the heartbeat never confirmed it "
+                    f"({self._vehicle_wait(p.accepted_vt)}, {now - p.accepted_at:.1f} s wall)",
+                    now,
+                )
             return
-        if now - p.sent_at > c.ack_timeout_s:
+        if self._waited(now, p.sent_at, p.sent_vt, c.ack_timeout_s):
             if p.attempts >= c.max_attempts:
                 self._command_failed(out, p, f"no COMMAND_ACK after {p.attempts} attempts", now)
                 return
             p.attempts += 1
-            p.sent_at = now
+            p.sent_at, p.sent_vt = now, self.last_vehicle_t
             out.append(
                 Status(
                     f"{self._label(p)}: no COMMAND_ACK, retrying ({p.attempts}/{c.max_attempts})"

@@ -8,154 +8,169 @@ controller and the mission run in it, so lockstep SITL can run faster than real 
 and the monotonic *arrival* time ``now_s`` the runner passes in (staleness is judged on
 it, because a dead link has no telemetry time).
 
-Rejected samples (never reach the controller):
-* non-finite values (already refused by the decoder);
-* time going backwards or repeating;
-* jumps: position moving faster than ``max_speed_m_s`` (+ ``jump_margin_m``), velocity
-  changing faster than ``max_acc_m_s2``, attitude turning faster than
-  ``max_rate_rad_s``, between consecutive accepted samples. An ODOMETRY estimator
-  reset (``reset_counter`` change) or ``reanchor_after`` consecutive rejections
-  re-anchors the gate on the new data (reported as an event).
+Rejected samples never reach the controller, and **no number of repetitions makes an
+implausible sample acceptable** (the limits are :class:`autopilot.supervisor.PlausibilityLimits`):
+* non-finite values or a zero quaternion (:class:`BadTelemetry` from the decoder);
+* a quaternion whose norm is outside 1 +- 1e-3 (rejected, never normalised);
+* speed, body rate or distance from home above the physical limits;
+* jumps from the last *accepted* sample beyond what the limits allow in the elapsed
+  vehicle time (the allowance grows with time, so a real manoeuvre after a short gap
+  is accepted, a 1e30 m position never);
+* time repeating or going back by less than ``max_back_s`` (reordered datagrams:
+  dropped quietly); going back further, or leaping forward by more than ``max_gap_s``,
+  is a **clock fault** (``clock_fault``), which the supervisor turns into a failsafe.
+
+An ODOMETRY estimator reset (``reset_counter`` change: the estimator itself says its
+position jumped) lets the next sample through the *jump* gates (the absolute limits
+still apply): that is how a real estimator reset is told from a fault.
+``rejecting_since_s`` says since when every sample of some kind was rejected.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from autopilot import frames
-from autopilot.link.codec import AttitudeFrd, Odometry, PositionNed
+from autopilot.link.codec import AttitudeFrd, BadTelemetry, Odometry, PositionNed
+from autopilot.supervisor import (
+    PlausibilityLimits,
+    attitude_problem,
+    clock_problem,
+    position_problem,
+)
 from autopilot.types import VehicleState
 
-
-@dataclass(frozen=True, slots=True)
-class TelemetryGates:
-    """Plausibility limits for incoming telemetry.
-
-    Attributes
-    ----------
-    max_speed_m_s : float
-        Largest believable speed [m/s] between two position samples.
-    jump_margin_m : float
-        Extra position allowance [m] on top of speed * dt.
-    max_acc_m_s2 : float
-        Largest believable velocity change rate [m/s^2].
-    vel_margin_m_s : float
-        Extra velocity allowance [m/s].
-    max_rate_rad_s : float
-        Largest believable attitude change rate [rad/s].
-    att_margin_rad : float
-        Extra attitude allowance [rad].
-    reanchor_after : int
-        Consecutive rejections after which the gate accepts the new data.
-    """
-
-    max_speed_m_s: float = 20.0
-    jump_margin_m: float = 0.5
-    max_acc_m_s2: float = 40.0
-    vel_margin_m_s: float = 1.0
-    max_rate_rad_s: float = 20.0
-    att_margin_rad: float = 0.3
-    reanchor_after: int = 5
-
-
-def _dist(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    return math.sqrt(sum((x - y) * (x - y) for x, y in zip(a, b, strict=True)))
-
-
-def _quat_angle(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    d = abs(sum(x * y for x, y in zip(a, b, strict=True)))
-    return 2.0 * math.acos(min(1.0, d))
+#: the gates' limits (kept under this name for the daemon's config)
+TelemetryGates = PlausibilityLimits
 
 
 class TelemetryState:
     """Latest accepted position and attitude, with arrival times and an event list."""
 
-    def __init__(self, gates: TelemetryGates | None = None):
-        self.gates = gates or TelemetryGates()
+    def __init__(self, gates: PlausibilityLimits | None = None, max_events: int = 1000):
+        self.gates = gates or PlausibilityLimits()
         self.pos: PositionNed | None = None
         self.att: AttitudeFrd | None = None
         self.pos_arrival_s = -math.inf
         self.att_arrival_s = -math.inf
+        self.home_ned_m: tuple[float, float, float] | None = None
         self.events: list[str] = []
-        self._rejects = {"position": 0, "attitude": 0}  # consecutive rejections per kind
+        self.max_events = max_events
         self._reset_counter: int | None = None
-        self.rejected = 0
+        self._reset_pending = False
+        self.rejected = 0  # implausible samples (not counting quiet duplicates)
+        self.duplicates = 0
+        self.estimator_resets = 0
+        self.clock_fault = ""
+        self._rejecting = {"position": None, "attitude": None}  # first rejection since accept
         self.odom_t_s = -math.inf  # time of the last ODOMETRY (a complete frame by itself)
 
     # ---- inputs
-    def on_position(self, s: PositionNed, now_s: float, force: bool = False) -> bool:
+    def _clock(self, kind: str, prev_t: float | None, t: float, now_s: float) -> bool:
+        """True if the sample's time is acceptable (else it was dropped and noted)."""
+        if prev_t is None:
+            return True
+        reason, fault = clock_problem(self.gates, prev_t, t)
+        if not reason:
+            return True
+        if fault:
+            if not self.clock_fault:
+                self.clock_fault = reason
+                self._note(f"clock fault: {reason}")
+            self._reject(kind, now_s, None)
+        else:
+            self.duplicates += 1
+        return False
+
+    def on_position(self, s: PositionNed, now_s: float, reset: bool = False) -> bool:
         """Offer a position sample that arrived at monotonic ``now_s`` [s]; True if accepted."""
-        g = self.gates
         prev = self.pos
-        if prev is not None and not force:
-            dt = s.t_boot_s - prev.t_boot_s
-            reason = ""
-            if dt <= 0.0:
-                reason = f"position time not increasing ({prev.t_boot_s:.3f} -> {s.t_boot_s:.3f})"
-            elif _dist(s.pos_ned_m, prev.pos_ned_m) > g.max_speed_m_s * dt + g.jump_margin_m:
-                reason = f"position jump {_dist(s.pos_ned_m, prev.pos_ned_m):.2f} m in {dt:.3f} s"
-            elif _dist(s.vel_ned_m_s, prev.vel_ned_m_s) > g.max_acc_m_s2 * dt + g.vel_margin_m_s:
-                reason = f"velocity jump {_dist(s.vel_ned_m_s, prev.vel_ned_m_s):.2f} m/s"
-            if reason and self._drop("position", reason, dt):
-                return False
-        self._rejects["position"] = 0
+        if not self._clock("position", prev.t_boot_s if prev else None, s.t_boot_s, now_s):
+            return False
+        ref = None if (prev is None or reset) else (prev.t_boot_s, prev.pos_ned_m, prev.vel_ned_m_s)
+        why = position_problem(
+            self.gates, s.pos_ned_m, s.vel_ned_m_s, self.home_ned_m, ref, s.t_boot_s
+        )
+        if why:
+            self._reject("position", now_s, why)
+            return False
+        self._rejecting["position"] = None
+        if self.home_ned_m is None:
+            self.home_ned_m = s.pos_ned_m
         self.pos = s
         self.pos_arrival_s = now_s
         return True
 
-    def on_attitude(self, s: AttitudeFrd, now_s: float, force: bool = False) -> bool:
+    def on_attitude(self, s: AttitudeFrd, now_s: float, reset: bool = False) -> bool:
         """Offer an attitude sample that arrived at ``now_s`` [s]; True if accepted."""
-        g = self.gates
         prev = self.att
-        if prev is not None and not force:
-            dt = s.t_boot_s - prev.t_boot_s
-            reason = ""
-            if dt <= 0.0:
-                reason = f"attitude time not increasing ({prev.t_boot_s:.3f} -> {s.t_boot_s:.3f})"
-            else:
-                ang = _quat_angle(s.q_frd_to_ned, prev.q_frd_to_ned)
-                if ang > g.max_rate_rad_s * dt + g.att_margin_rad:
-                    reason = f"attitude jump {math.degrees(ang):.1f} deg in {dt:.3f} s"
-            if reason and self._drop("attitude", reason, dt):
-                return False
-        self._rejects["attitude"] = 0
-        self.att = s
+        if not self._clock("attitude", prev.t_boot_s if prev else None, s.t_boot_s, now_s):
+            return False
+        ref = None if (prev is None or reset) else (prev.t_boot_s, prev.q_frd_to_ned)
+        why = attitude_problem(self.gates, s.q_frd_to_ned, s.rate_frd_rad_s, ref, s.t_boot_s)
+        if why:
+            self._reject("attitude", now_s, why)
+            return False
+        self._rejecting["attitude"] = None
+        q = frames.quat_normalize(s.q_frd_to_ned)  # |q| within 1 +- tol: round-off only
+        self.att = AttitudeFrd(s.t_boot_s, q, s.rate_frd_rad_s)
         self.att_arrival_s = now_s
         return True
 
-    def _drop(self, kind: str, reason: str, dt: float) -> bool:
-        """A sample of ``kind`` failed a gate: True to drop it, False to re-anchor on it."""
-        if -1.0 < dt <= 0.0:
-            return True  # duplicate / reordered datagram: drop quietly
-        self._rejects[kind] += 1
-        self.rejected += 1
-        if self._rejects[kind] < self.gates.reanchor_after:
-            self.events.append("rejected: " + reason)
-            return True
-        self.events.append(f"re-anchored {kind} after {self._rejects[kind]} rejections")
-        return False
+    def on_bad(self, b: BadTelemetry, now_s: float) -> None:
+        """A sample the decoder could not use at all (non-finite, zero quaternion)."""
+        kind = "attitude" if b.msg_type == "ATTITUDE_QUATERNION" else "position"
+        self._reject(kind, now_s, f"{b.msg_type}: {b.reason}")
+        if b.msg_type == "ODOMETRY":
+            self._reject("attitude", now_s, None)
+
+    def _reject(self, kind: str, now_s: float, reason: str | None) -> None:
+        if self._rejecting[kind] is None:
+            self._rejecting[kind] = now_s
+        if reason is not None:
+            self.rejected += 1
+            if self.rejected <= 20 or self.rejected % 100 == 0:  # bounded event rate
+                self._note(f"rejected ({self.rejected}): {reason}")
+
+    def _note(self, text: str) -> None:
+        if len(self.events) < self.max_events:
+            self.events.append(text)
 
     def on_odometry(self, s: Odometry, now_s: float) -> bool:
-        """Offer an ODOMETRY sample (pose + twist); an estimator reset re-anchors the gates."""
+        """Offer an ODOMETRY sample (pose + twist); an estimator reset opens the jump gates."""
         reset = self._reset_counter is not None and s.reset_counter != self._reset_counter
         if reset:
-            self.events.append(f"estimator reset (counter {s.reset_counter}): re-anchored")
+            self.estimator_resets += 1
+            self._note(f"estimator reset (counter {s.reset_counter}): jump gates re-anchored")
         self._reset_counter = s.reset_counter
         self.odom_t_s = s.t_boot_s
         ok_p = True
-        if self.pos is None or s.t_boot_s > self.pos.t_boot_s:
+        if self.pos is None or s.t_boot_s != self.pos.t_boot_s:
             ok_p = self.on_position(
                 PositionNed(s.t_boot_s, s.pos_ned_m, s.vel_ned_m_s), now_s, reset
             )
         ok_a = True
-        if self.att is None or s.t_boot_s > self.att.t_boot_s:
+        if self.att is None or s.t_boot_s != self.att.t_boot_s:
             ok_a = self.on_attitude(
                 AttitudeFrd(s.t_boot_s, s.q_frd_to_ned, s.rate_frd_rad_s), now_s, reset
             )
         return ok_p and ok_a
 
+    def reanchor(self) -> None:
+        """Forget the history (before a flight, after a clock fault): next samples start anew."""
+        self.pos = self.att = None
+        self.pos_arrival_s = self.att_arrival_s = -math.inf
+        self.clock_fault = ""
+        self._rejecting = {"position": None, "attitude": None}
+        self.home_ned_m = None
+
     # ---- outputs
+    @property
+    def rejecting_since_s(self) -> float | None:
+        """Monotonic time since when every sample of some kind was rejected (None: not)."""
+        v = [t for t in self._rejecting.values() if t is not None]
+        return min(v) if v else None
+
     @property
     def ready(self) -> bool:
         """True once both a position and an attitude have been accepted."""
@@ -178,7 +193,7 @@ class TelemetryState:
         return max(tp, ta)
 
     def take_events(self) -> list[str]:
-        """Events since the last call (rejections, re-anchors)."""
+        """Events since the last call (rejections, resets, clock faults)."""
         ev, self.events = self.events, []
         return ev
 
@@ -222,8 +237,7 @@ class FrameTrigger:
         tp, ta = tel.pos.t_boot_s, tel.att.t_boot_s
         newest = max(tp, ta)
         if newest < self.last_acted_t - 1.0:
-            # the gates re-anchored on a vehicle clock that went back: follow it (the
-            # runner sees the time jump and decides what to do)
+            # the gates were re-anchored (before a flight) on a clock that went back
             self.last_acted_t = -math.inf
         if newest <= self.last_acted_t:
             return False
