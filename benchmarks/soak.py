@@ -125,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         sys.executable, "-m", "sitl_plant.cli", "run", "--lockstep-offboard", "--speed", "0",
         "--hil-udp", f"127.0.0.1:{p_hil}", "--offboard-bind", f"127.0.0.1:{p_off}",
         "--offboard-remote", f"127.0.0.1:{p_daemon}",
-        "--gcs-bind", f"127.0.0.1:{p_gcs_bind}", "--gcs-remote", f"127.0.0.1:{gcs.getsockname()[1]}",
+        "--gcs-bind", f"127.0.0.1:{p_gcs_bind}",
+        "--gcs-remote", f"127.0.0.1:{gcs.getsockname()[1]}",
         "--initial-heading-deg", "90", "--sensors", "ideal", "--ground-truth",
         "--log-level", "WARNING",
     ]  # fmt: skip
