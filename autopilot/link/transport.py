@@ -3,6 +3,19 @@
 It moves messages and nothing else: open a pymavlink URL, send a message, wait for and
 drain received messages, keep a ``.tlog`` of both directions, and optionally sign.
 
+**A locked link (UDP).** pymavlink's ``udpin`` sends every packet to *every* address it
+has heard from. Here received datagrams are read directly from the socket, each message
+is tagged with its source address (``msg._src_addr``), and packets go to one address
+only: before the lock, the last address that sent valid MAVLink; after
+:meth:`Transport.lock_peer` (the daemon calls it once it has identified the vehicle),
+only the vehicle's. Datagrams from any other address are then dropped unparsed and
+counted (``dropped_foreign``).
+
+**Signing** checks the signature *before* the timestamp
+(:func:`check_signature_first`): pymavlink 2.4.50 stores a packet's stream timestamp
+before it verifies the signature, so one forged packet with a timestamp near 2^48
+would lock the real peer out.
+
 URLs (pymavlink style): ``udpin:127.0.0.1:14540`` (default; bind and answer the sender),
 ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, and serial as
 ``/dev/ttyACM0,921600``.
@@ -19,8 +32,10 @@ import os
 import select
 import struct
 import time
+import types
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -45,6 +60,47 @@ def load_signing_key(path: str | Path) -> bytes:
         except ValueError:
             pass
     return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+_SIGN_TS = struct.Struct("<IH")
+
+
+def check_signature_first(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """MAVLink 2 signature check that verifies the signature BEFORE it touches any state.
+
+    Replaces pymavlink's ``MAVLink.check_signature`` (see :func:`install_signature_check`).
+    Order: (1) the 6-byte SHA-256 signature over key + packet; a forged packet is
+    refused here and changes nothing; (2) the timestamp: strictly newer than the last
+    one of its (link id, system, component) stream (replays refused), and for a new
+    stream not more than one minute behind our own timestamp. Only then is the stream
+    timestamp stored. A far-future timestamp is accepted when it is validly signed, as
+    the MAVLink spec says (only a key holder can make one; a companion computer without
+    a real-time clock may legitimately be years behind its peer).
+    """
+    sig = mav.signing
+    if sig.secret_key is None or len(msgbuf) < 13:
+        return False
+    h = hashlib.sha256()
+    h.update(sig.secret_key)
+    h.update(bytes(msgbuf[:-6]))
+    if h.digest()[:6] != bytes(msgbuf[-6:]):
+        return False
+    tlow, thigh = _SIGN_TS.unpack(bytes(msgbuf[-12:-6]))
+    timestamp = tlow + (thigh << 32)
+    key = (msgbuf[-13], src_system, src_component)
+    last = sig.stream_timestamps.get(key)
+    if last is not None and timestamp <= last:
+        return False  # replayed or reordered
+    if last is None and timestamp + 6000 * 1000 < sig.timestamp:
+        return False  # a new stream more than a minute old
+    sig.stream_timestamps[key] = timestamp
+    sig.timestamp = max(sig.timestamp, timestamp)
+    return True
+
+
+def install_signature_check(mav: Any) -> None:
+    """Make the pymavlink ``MAVLink`` object ``mav`` use :func:`check_signature_first`."""
+    mav.check_signature = types.MethodType(check_signature_first, mav)
 
 
 def split_url(url: str) -> tuple[str, int | None]:
@@ -93,6 +149,12 @@ class Transport:
         self.sent = 0
         self.received = 0
         self.rejected_unsigned = 0
+        self.dropped_foreign = 0
+        self._udp = isinstance(self.conn, mavutil.mavudp)
+        self._peer: Any = None  # locked address
+        self._last_addr: Any = None  # last address that sent valid MAVLink (before the lock)
+        if self._udp:
+            self.conn.mav.file = self  # our write(): one destination, never every client
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError("MAVLink 2 signing key must be 32 bytes")
@@ -102,6 +164,7 @@ class Transport:
                 allow_unsigned_callback=self._allow_unsigned,
                 link_id=1,
             )
+            install_signature_check(self.conn.mav)
 
     def _allow_unsigned(self, mav: object, msg_id: int) -> bool:
         self.rejected_unsigned += 1
@@ -111,8 +174,30 @@ class Transport:
         """The underlying descriptor (for select)."""
         return self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
 
+    def lock_peer(self, address: Any) -> None:
+        """From now on hear and answer only ``address`` (UDP; no-op for other links)."""
+        if self._udp and address is not None:
+            self._peer = address
+
+    @property
+    def peer(self) -> Any:
+        """The locked address (None before the lock or on non-UDP links)."""
+        return self._peer
+
+    def write(self, buf: bytes | bytearray) -> None:
+        """UDP only (pymavlink calls it from ``mav.send``): to the one peer; raises OSError."""
+        if self._peer is not None:
+            dest = self._peer
+        elif self.conn.udp_server:
+            dest = self._last_addr
+        else:
+            dest = self.conn.destination_addr
+        if dest is None:
+            return  # udpin before anyone spoke: nobody to answer
+        self.conn.port.sendto(bytes(buf), dest)
+
     def send(self, msg: object) -> None:
-        """Encode (and sign) a pymavlink message and write it."""
+        """Encode (and sign) a pymavlink message and write it (OSError if the link fails)."""
         self.conn.mav.send(msg)
         self.sent += 1
         if self._tlog is not None:
@@ -130,6 +215,8 @@ class Transport:
 
     def drain(self, limit: int = 500) -> list:
         """Every message already received (non-blocking), in arrival order."""
+        if self._udp:
+            return self._drain_udp(limit)
         out = []
         for _ in range(limit):
             try:
@@ -144,6 +231,37 @@ class Transport:
             if self._tlog is not None:
                 self._log(m.get_msgbuf())
             out.append(m)
+        return out
+
+    def _drain_udp(self, limit: int) -> list:
+        out: list = []
+        sock = self.conn.port
+        for _ in range(limit):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break  # e.g. ECONNREFUSED after an ICMP port unreachable
+            if self._peer is not None and addr != self._peer:
+                self.dropped_foreign += 1
+                continue
+            try:
+                msgs = self.conn.mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - a garbage datagram must never stop the loop
+                msgs = []
+            good = False
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    continue
+                good = True
+                m._src_addr = addr
+                self.received += 1
+                if self._tlog is not None:
+                    self._log(m.get_msgbuf())
+                out.append(m)
+            if good and self._peer is None:
+                self._last_addr = addr
         return out
 
     def _log(self, buf: bytes | bytearray) -> None:

@@ -9,6 +9,11 @@ mirrors what PX4 main and ArduPilot do; PX4 v1.14 itself has no signing.
 The key file holds either 32 raw bytes, or 64 hex digits, or any other text, which is
 hashed with SHA-256 into the key (the MAVProxy/QGC passphrase convention).
 
+The signature is verified BEFORE the timestamp is accepted
+(:func:`autopilot.link.transport.check_signature_first`): pymavlink's own check stores
+a packet's stream timestamp first, so one forged packet with a timestamp near 2^48
+would lock the real peer out of this link.
+
 No clock: the caller passes the initial signing timestamp (wall time, since signing
 timestamps must not go backwards across restarts).
 """
@@ -20,6 +25,8 @@ import string
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from autopilot.link.transport import install_signature_check
 
 #: 2015-01-01T00:00:00Z as a Unix time [s] (the MAVLink signing epoch)
 SIGNING_EPOCH_UNIX_S = 1420070400
@@ -80,6 +87,7 @@ def enable_signing(
     s.link_id = int(link_id) & 0xFF
     s.timestamp = max(int(initial_timestamp), 1)
     s.allow_unsigned_callback = _allow_unsigned
+    install_signature_check(mav)
     mav.WIRE_PROTOCOL_VERSION = "2.0"
 
 
