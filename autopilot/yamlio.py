@@ -24,6 +24,8 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 import yaml
 
 MAX_YAML_BYTES = 1 << 20
+#: deepest nesting (block indentation levels + flow brackets + "- " on one line) accepted
+MAX_YAML_DEPTH = 32
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,8 +98,67 @@ def read_yaml_text(path: str | Path) -> str:
         ) from exc
 
 
-def compose_yaml(text: str, file: str) -> yaml.Node | None:
-    """Compose YAML text into a node tree with positions (safe loader, no aliases)."""
+def _nesting_problem(text: str, file: str, max_depth: int) -> ConfigIssue | None:
+    """One linear pass over the text, BEFORE PyYAML sees it: PyYAML composes recursively
+    (a RecursionError at ~1,000 levels) and its scanner is quadratic in flow depth (70 s
+    for 20,000 levels). Counts block indentation levels, flow brackets outside quotes and
+    comments, and "- " sequence starts on one line; the first place deeper than
+    ``max_depth`` is reported. Conservative: a quoted scalar spanning lines may be
+    over-counted, never a real nesting under-counted."""
+    indents: list[int] = []
+    flow = 0
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.lstrip(" ")
+        if not stripped or stripped.startswith("#"):
+            continue
+        col = len(line) - len(stripped)
+        if flow == 0:
+            while indents and indents[-1] >= col:
+                indents.pop()
+            indents.append(col)
+        dashes = 0
+        rest = stripped
+        while rest.startswith("- ") or rest == "-":
+            dashes += 1
+            rest = rest[2:].lstrip(" ")
+        depth = len(indents) + dashes + flow
+        quote = ""
+        for i, ch in enumerate(rest):
+            if quote:
+                if ch == quote:
+                    quote = ""
+                continue
+            if ch in "'\"" and (i == 0 or rest[i - 1] in " [{,:"):
+                quote = ch
+            elif ch == "#" and (i == 0 or rest[i - 1] == " "):
+                break
+            elif ch in "[{":
+                flow += 1
+                depth = max(depth, len(indents) + dashes + flow)
+            elif ch in "]}":
+                flow = max(0, flow - 1)
+            if depth > max_depth:
+                return ConfigIssue(
+                    file, lineno, col + 1, "", f"nesting deeper than {max_depth} levels"
+                )
+        if depth > max_depth:
+            return ConfigIssue(file, lineno, col + 1, "", f"nesting deeper than {max_depth} levels")
+    return None
+
+
+def compose_yaml(text: str, file: str, max_depth: int = MAX_YAML_DEPTH) -> yaml.Node | None:
+    """Compose YAML text into a node tree with positions (safe loader, no aliases).
+
+    Size (:data:`MAX_YAML_BYTES`) and nesting depth (``max_depth``) are checked before
+    PyYAML parses anything, so a hostile file fails fast with a located message.
+    """
+    if len(text) > MAX_YAML_BYTES:
+        raise ConfigError(
+            [ConfigIssue(file, 1, 1, "", f"{len(text)} characters; the limit is 1 MiB")], True
+        )
+    issue = _nesting_problem(text, file, max_depth)
+    if issue is not None:
+        raise ConfigError([issue], True)
     for lineno, line in enumerate(text.splitlines(), start=1):
         indent = line[: len(line) - len(line.lstrip(" \t"))]
         if "\t" in indent:

@@ -16,6 +16,53 @@ from autopilot.link.offboard import ExitCode
 from autopilot.mission.schema import Mission, gain_overrides
 
 
+def _number(
+    lo: float,
+    hi: float,
+    what: str,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    allow_inf: bool = False,
+):
+    """argparse type: a finite float in [lo, hi] (or open ends); one-line error otherwise."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number ({what})") from None
+        if allow_inf and v == math.inf:
+            return v
+        ok = (
+            math.isfinite(v)
+            and (v > lo if lo_open else v >= lo)
+            and (v < hi if hi_open else v <= hi)
+        )
+        if not ok:
+            left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+            raise argparse.ArgumentTypeError(
+                f"{text} is outside {left}{lo:g}, {hi:g}{right} ({what})"
+            )
+        return v
+
+    return parse
+
+
+def _integer(lo: int, hi: int, what: str):
+    """argparse type: an integer in [lo, hi]; one-line error otherwise."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer ({what})") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is outside {lo}..{hi} ({what})")
+        return v
+
+    return parse
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``fly``."""
     p = sub.add_parser("fly", help="fly a mission offboard (SET_ATTITUDE_TARGET to PX4)")
@@ -30,7 +77,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="config override"
     )
-    p.add_argument("--rate", type=float, default=100.0, help="setpoint rate [Hz] (>= 20)")
+    p.add_argument(
+        "--rate",
+        type=_number(20.0, 1000.0, "setpoint rate in Hz"),
+        default=100.0,
+        help="setpoint rate [Hz], 20 to 1000 (default 100)",
+    )
     p.add_argument(
         "--log", default=None, metavar="DIR", help="write tlog, flight.npz/csv, summary.json"
     )
@@ -39,13 +91,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="print only the summary JSON on stdout")
     p.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key file")
-    p.add_argument("--sysid", type=int, default=1, help="vehicle system id to accept")
-    p.add_argument("--own-sysid", type=int, default=245, help="our system id")
+    p.add_argument(
+        "--sysid",
+        type=_integer(1, 255, "MAVLink system id"),
+        default=1,
+        help="vehicle system id to accept, 1..255 (default 1)",
+    )
+    p.add_argument(
+        "--own-sysid",
+        type=_integer(1, 255, "MAVLink system id"),
+        default=245,
+        help="our system id, 1..255 (default 245)",
+    )
     p.add_argument(
         "--hover-thrust",
-        type=float,
+        type=_number(0.0, 1.0, "hover throttle", lo_open=True, hi_open=True),
         default=None,
-        help="hover throttle 0..1 (overrides MPC_THR_HOVER)",
+        help="hover throttle in (0, 1) (overrides MPC_THR_HOVER)",
     )
     p.add_argument(
         "--ignore-vehicle-hover", action="store_true", help="do not calibrate from MPC_THR_HOVER"
@@ -66,13 +128,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--realtime-priority",
-        type=int,
+        type=_integer(0, 99, "SCHED_FIFO priority"),
         default=0,
         metavar="N",
         help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE); 0 = normal",
     )
-    p.add_argument("--heartbeat-timeout", type=float, default=10.0, help="wait for the vehicle [s]")
+    p.add_argument(
+        "--heartbeat-timeout",
+        type=_number(0.0, 3600.0, "seconds", lo_open=True),
+        default=10.0,
+        help="wait for the vehicle's heartbeat [s], (0, 3600] (default 10)",
+    )
+    p.add_argument(
+        "--latency-limit",
+        type=_number(0.0, 1e6, "loop latency limit in ms", lo_open=True, allow_inf=True),
+        default=None,
+        metavar="MS",
+        help="loop-latency limit on the vehicle clock [ms] (default: half the position "
+        "loop's delay margin, 46 ms for Table 4.2); 'inf' disables the guard",
+    )
     p.set_defaults(func=main)
+
+    def one_line_error(message: str) -> None:  # no usage block: one line, exit 2 (USAGE)
+        print(f"autopilot fly: error: {message}", file=sys.stderr)
+        raise SystemExit(int(ExitCode.USAGE))
+
+    p.error = one_line_error  # type: ignore[method-assign]
 
 
 def _controller_name(args: argparse.Namespace, mission: Mission) -> str:
@@ -105,6 +186,7 @@ def build(args: argparse.Namespace):
         use_vehicle_hover=not args.ignore_vehicle_hover,
         link_loss_mode="AUTO.LAND" if args.link_loss == "land" else "AUTO.LOITER",
         body_rate_feedforward=args.body_rates,
+        latency_limit_s=None if args.latency_limit is None else args.latency_limit * 1e-3,
     )
     cfg = replace(
         cfg, handover=replace(HandoverConfig(), heartbeat_timeout_s=args.heartbeat_timeout)
