@@ -492,7 +492,9 @@ class Handover:
             self._fallback_or_finish(out, f"{label} -> {why}", ExitCode.LAND_FAILED, now)
         elif self.phase is Phase.ABORTING:
             assert self.abort is not None
-            self._fallback_or_finish(out, f"{label} -> {why}", self.abort.code, now)
+            self._fallback_or_finish(
+                out, f"{self.abort.reason}: {label} -> {why}", self.abort.code, now
+            )
         else:
             out.append(Status(f"{label} -> {why}"))
 
