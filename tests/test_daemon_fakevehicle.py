@@ -230,6 +230,9 @@ class FakeVehicle:
                 self._answered = True
         elif t == "HEARTBEAT":
             self.log.heartbeats_from.add((msg.get_srcSystem(), msg.get_srcComponent(), msg.type))
+        elif t == "TIMESYNC":
+            if msg.tc1 == 0:  # PX4: tc1 = its clock [ns], ts1 echoed
+                self._send(mavlink2.MAVLink_timesync_message(int(self.t * 1e9), msg.ts1))
         elif t == "COMMAND_LONG":
             self.log.commands.append(
                 (time.monotonic(), msg.command, (msg.param1, msg.param2, msg.param3))

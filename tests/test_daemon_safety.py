@@ -241,6 +241,22 @@ def when_flying(alt_m: float, action):
     return hook
 
 
+def after_arming(seconds: float, action):
+    """A frame hook that runs ``action(v)`` once, ``seconds`` of vehicle time after arming."""
+    done: list = []
+    armed_at: list = []
+
+    def hook(v):
+        if v.armed and not armed_at:
+            armed_at.append(v.vt)
+        if armed_at and not done and v.vt - armed_at[0] >= seconds:
+            done.append(v.t)
+            action(v)
+
+    hook.done = done
+    return hook
+
+
 # ============================================================================ baseline
 def test_clean_flight_measures_latency_and_lands():
     res, v, d = fly()
@@ -328,17 +344,22 @@ def test_exception_in_receive_path_hands_over():
 
 # ============================================================================ failure 2
 def test_vehicle_clock_back_mid_flight_is_a_failsafe():
-    """Failure 2: 5 s back at 1.2 m: LOITER, exit 1; the mission reference never restarts
-    (every setpoint after the jump is the level hover), the vehicle does not sink."""
-    hook = when_flying(1.2, lambda v: setattr(v, "clock_offset_s", -5.0))
+    """Failure 2: 2 s back, 3.5 s into the mission (hovering at 1.5 m; the jump stays after
+    the mission start, so no 'before the start' check can catch it): LOITER, exit 1; the
+    mission reference never restarts (every setpoint after the jump is the level hover)
+    and the vehicle does not sink."""
+    def jump(v):
+        v.clock_offset_s, v.alt_at_jump = -2.0, v.alt_m
+
+    hook = after_arming(3.5, jump)
     res, v, d = fly(vehicle_setup=lambda v: setattr(v, "on_frame", hook))
     assert res.code == ExitCode.FLIGHT_ABORTED, res.message
-    assert "clock went back 4.99 s" in res.message
+    assert "clock went back 1.99 s" in res.message
     assert requested(v)[-1] == "AUTO.LOITER" and v.mode == "AUTO.LOITER"
     t_jump = hook.done[0]
     after = [m for t, m in v.setpoints if t > t_jump + 2 * FRAME_S]
-    assert all(level_hover(m, v.hover) for m in after)
-    assert v.alt_m >= 1.2 - 0.05
+    assert after and all(level_hover(m, v.hover) for m in after)
+    assert v.alt_at_jump > 1.0 and v.alt_m >= v.alt_at_jump - 0.05  # no sinking
 
 
 def test_vehicle_clock_leap_forward_mid_flight_is_a_failsafe():
