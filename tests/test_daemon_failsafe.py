@@ -320,8 +320,12 @@ def test_second_sigint_exits_at_once_after_asking_for_the_hand_back(tmp_path):
             p.kill()
         vlog = v.stop()
     assert p.returncode == 130, err
-    assert dt < 2.0
+    # "at once": no wait for the confirmation, i.e. no command retry after the second
+    # signal (a retry comes after the 1 s ACK timeout); the wall time is only a cap
+    assert dt < 10.0
     assert "second signal" in err
+    reqs = [t for t, c, prm in vlog.commands if c == 176 and int(prm[1]) == 4]
+    assert reqs and all(t <= t0 + 0.05 for t in reqs[1:]), (t0, reqs)
     # the hand-back request (DO_SET_MODE main mode 4 = AUTO) went out before the exit
     assert any(c == 176 and int(prm[1]) == 4 for _, c, prm in vlog.commands)
 

@@ -34,7 +34,11 @@ def test_demo_flies_compares_and_plots(tmp_path):
     cmp = json.loads((out / "comparison.json").read_text())
     assert cmp["flight_exit_code"] == 0
     assert cmp["in_process"]["z"]["reach_s"] > 0
-    assert cmp["wall_time_s"] < 120
+    # the flight ran through the whole mission on the vehicle clock (no wall-clock
+    # duration is asserted: a loaded machine makes the lockstep flight slower, not wrong)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sim_time_s"] >= summary["onset_s"] + 20.0
+    assert cmp["wall_time_s"] > 0
     for name in ("position.png", "attitude.png", "thrust.png", "alpha.png"):
         assert (out / "plots" / name).stat().st_size > 10_000
     assert (out / "flight.tlog").stat().st_size > 0 and (out / "summary.json").exists()

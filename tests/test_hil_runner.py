@@ -150,8 +150,9 @@ def test_boot_free_runs_with_vehicle_at_rest(quad_config):
     assert plant.stats.physics_periods == 0
     assert plant.state.pos_enu_m == (0.0, 0.0, 3.0)  # held, not falling
     assert ap.sensor_count == 49 and ap.non_increasing_time == 0  # time kept advancing
-    # booting is paced at >= real time (here speed 4): 0.2 s sim ~ 0.05 s wall
-    assert 0.04 < wall < 1.0
+    # booting is paced at the speed factor (here 4): 0.2 s sim takes >= 0.05 s wall; no
+    # upper bound: a loaded machine is slower, and the sim-time checks above are the test
+    assert wall > 0.04
     # at rest the accelerometer reads -g (held), not free fall
     assert ap.last_sensor.accel_frd_m_s2[2] == pytest.approx(-9.81, abs=1e-6)
 

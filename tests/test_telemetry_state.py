@@ -113,7 +113,28 @@ def test_trigger_synced_grace_expires_and_falls_back_to_attitude():
     assert not trig.should_act(tel, 0.01, True)
     assert trig.pending_deadline() == 0.01 + 0.004
     assert trig.should_act(tel, 0.0145, False)  # grace over: act with what we have
+    assert trig.synced  # one late half (a loaded machine) does not end the sync ...
+    for k in (3, 4):  # ... three late frames in a row do
+        tel.on_attitude(att(0.01 * k), 0.01 * k)
+        assert not trig.should_act(tel, 0.01 * k, True)
+        assert trig.should_act(tel, 0.01 * k + 0.0045, False)
     assert not trig.synced
+
+
+def test_trigger_stays_synced_when_a_late_half_is_followed_by_whole_frames():
+    tel, trig = TelemetryState(), FrameTrigger(grace_s=0.004)
+    for k in range(1, 10):
+        t = 0.01 * k
+        if k in (3, 6):  # the position half comes late, once in a while
+            tel.on_attitude(att(t), t)
+            assert not trig.should_act(tel, t, True)
+            assert trig.should_act(tel, t + 0.005, False)
+            tel.on_position(pos(t), t + 0.006)
+            continue
+        tel.on_position(pos(t), t)
+        tel.on_attitude(att(t), t)
+        assert trig.should_act(tel, t, True)
+    assert trig.synced
 
 
 def test_trigger_unsynced_acts_on_attitude_only():

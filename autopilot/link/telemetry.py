@@ -223,8 +223,10 @@ class FrameTrigger:
     second half); otherwise it acts on each new attitude sample.
     """
 
-    def __init__(self, grace_s: float = 0.004):
+    def __init__(self, grace_s: float = 0.004, desync_after: int = 3):
         self.grace_s = grace_s
+        self.desync_after = desync_after
+        self._late = 0
         self.synced = False
         self.last_acted_t = -math.inf
         self._pending_since: float | None = None
@@ -249,8 +251,13 @@ class FrameTrigger:
             if self._pending_since is None:
                 self._pending_since = now_s
             if now_s - self._pending_since >= self.grace_s:
-                self.synced = False  # the stream is not frame-synchronous after all
-                return self._act(newest)
+                # the second half is late: act on what we have; only several late frames
+                # in a row mean the stream is not frame-synchronous after all (one late
+                # datagram on a loaded machine does not)
+                self._late += 1
+                if self._late >= self.desync_after:
+                    self.synced = False
+                return self._act(newest, late=True)
             return False
         if new_att:
             return self._act(newest)
@@ -262,7 +269,9 @@ class FrameTrigger:
             return None
         return self._pending_since + self.grace_s
 
-    def _act(self, t: float) -> bool:
+    def _act(self, t: float, late: bool = False) -> bool:
         self.last_acted_t = t
         self._pending_since = None
+        if not late:
+            self._late = 0
         return True
