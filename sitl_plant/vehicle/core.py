@@ -60,6 +60,12 @@ from sitl_plant.vehicle.offboard import (
 )
 from sitl_plant.vehicle.params import ParamStore, ParamValue, default_param_defs
 from sitl_plant.vehicle.position import GeoOrigin, Navigator, NavItem, PositionControl
+from sitl_plant.vehicle.position_offboard import (
+    TrajectoryControl,
+    TrajectorySetpoint,
+    parse_set_position_target_global_int,
+    parse_set_position_target_local_ned,
+)
 from sitl_plant.vehicle.signing import enable_signing, signing_counts
 from sitl_plant.vehicle.telemetry import (
     BatteryModel,
@@ -234,6 +240,7 @@ class VirtualPixhawk:
         self.offboard = OffboardMonitor()
         self.navigator = Navigator()
         self.position = PositionControl()
+        self.trajectory = TrajectoryControl()  # position/velocity OFFBOARD
         self.attitude = make_attitude_loop(cfg.attitude_loop, quad)
         self.allocator = Allocator(af)
         self._order = motor_order(cfg.motor_order, af.geometry)
@@ -539,6 +546,7 @@ class VirtualPixhawk:
             if cmdr.armed != self._armed_seen:
                 self.attitude.reset()
             self.position.reset()
+            self.trajectory.reset()
             home = self.home_enu if self.home_enu is not None else self.state.pos_enu_m
             self.navigator.enter(
                 cmdr.mode, self.state, home, self._p, self._takeoff_alt_amsl, self.origin
@@ -563,6 +571,8 @@ class VirtualPixhawk:
             return None
         if cmdr.mode is FlightMode.OFFBOARD:
             last = self.offboard.last
+            if isinstance(last, TrajectorySetpoint):
+                return self.trajectory.update(t, st, last, self._p["MPC_THR_HOVER"], self._p)
             return last.target if last is not None else self._idle(st)
         if r.landed and cmdr.mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.AUTO_LOITER):
             return self._idle(st)
@@ -665,7 +675,8 @@ class VirtualPixhawk:
         ev = self.commander.events
         if ev:
             for e in ev:
-                self._broadcast(self._builder.statustext(e.severity, e.text))
+                for msg in self._builder.statustext_chunks(e.severity, e.text):
+                    self._broadcast(msg)
             ev.clear()
 
     def _broadcast(self, msg: mavlink2.MAVLink_message) -> None:
@@ -735,6 +746,11 @@ class VirtualPixhawk:
                 self._on_command(ln, msg, src)
         elif mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
             self._on_setpoint(msg, src)
+        elif mid in (
+            M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+            M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
+        ):
+            self._on_position_target(msg, src)
         elif mid in param_handler.PARAM_MSG_IDS:
             if self._addressed_to_us(msg):
                 param_handler.handle(self, ln, msg)
@@ -764,7 +780,8 @@ class VirtualPixhawk:
     # ----------------------------------------------------------------- setpoints
     def _on_setpoint(self, msg, src: tuple[int, int]) -> None:
         off = self.offboard
-        if not self._addressed_to_us(msg, need_exact_system=True):
+        # PX4: target_system ours or 0 (broadcast), target_component ours or 0
+        if not self._addressed_to_us(msg):
             off.count("wrong_target")
             return
         want = self.cfg.offboard_system_id
@@ -789,6 +806,40 @@ class VirtualPixhawk:
             return
         if not self._lockstep_answer(sp):
             off.accept(sp)
+
+    def _on_position_target(self, msg, src: tuple[int, int]) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT (:mod:`position_offboard`)."""
+        off = self.offboard
+        if not self._addressed_to_us(msg):
+            off.count("wrong_target")
+            return
+        want = self.cfg.offboard_system_id
+        if want and src[0] != want:
+            off.count("wrong_system")
+            return
+        vel = (msg.vx, msg.vy, msg.vz)
+        acc = (msg.afx, msg.afy, msg.afz)
+        if msg.get_msgId() == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            yaw_ned = math.pi / 2.0 - self.state.euler_rad[2]
+            sp, reason, text = parse_set_position_target_local_ned(
+                self.t_s, msg.time_boot_ms, msg.coordinate_frame, msg.type_mask,
+                (msg.x, msg.y, msg.z), vel, acc, msg.yaw, msg.yaw_rate, yaw_ned,
+                off.thrust_norm,
+            )  # fmt: skip
+        else:
+            home_alt = self.home_geo.alt_m if self.home_geo is not None else None
+            sp, reason, text = parse_set_position_target_global_int(
+                self.t_s, msg.time_boot_ms, msg.coordinate_frame, msg.type_mask,
+                msg.lat_int, msg.lon_int, msg.alt, vel, acc, msg.yaw, msg.yaw_rate,
+                self.origin, home_alt, off.thrust_norm,
+            )  # fmt: skip
+        if text is not None:
+            self.commander.events.append(md.StatusText(md.SEV_CRITICAL, text))
+        if sp is None:
+            off.count(f"position_{reason}")
+            return
+        if not self._lockstep_answer(sp):  # type: ignore[arg-type]
+            off.accept(sp)  # type: ignore[arg-type]
 
     def _lockstep_answer(self, sp: OffboardSetpoint) -> bool:
         """Lockstep-offboard: queue an echo setpoint for its effective time; True if queued.

@@ -67,10 +67,12 @@ STATE_MSGS = frozenset(
 KNOWN_STREAMS = frozenset(DEFAULT_RATES_HZ) | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
 #: AUTOPILOT_VERSION.capabilities: PX4's 0xECFF minus what we do not implement (FTP,
-#: SET_POSITION_TARGET_LOCAL_NED, RESERVED3, FLIGHT_TERMINATION, fence, rally), = 0x205F:
-#: MISSION_FLOAT | PARAM_FLOAT | MISSION_INT | COMMAND_INT | PARAM_ENCODE_BYTEWISE |
-#: SET_ATTITUDE_TARGET | MAVLINK2.
-CAPABILITIES = 0xECFF & ~(0x20 | 0x80 | 0x400 | 0x800 | 0x4000 | 0x8000)
+#: RESERVED3, FLIGHT_TERMINATION, fence, rally), = 0x20DF: MISSION_FLOAT | PARAM_FLOAT |
+#: MISSION_INT | COMMAND_INT | PARAM_ENCODE_BYTEWISE | SET_ATTITUDE_TARGET |
+#: SET_POSITION_TARGET_LOCAL_NED | MAVLINK2.
+CAPABILITIES = 0xECFF & ~(0x20 | 0x400 | 0x800 | 0x4000 | 0x8000)
+#: longest STATUSTEXT text sent (PX4's mavlink_log text buffer: 127 characters)
+MAX_STATUSTEXT_BYTES = 127
 #: AUTOPILOT_VERSION.flight_sw_version of PX4 v1.14.3 (as in the reference log).
 FLIGHT_SW_VERSION = 0x010E0300
 
@@ -273,6 +275,7 @@ class TelemetryBuilder:
 
     def __init__(self, mav: mavlink2.MAVLink):
         self.mav = mav
+        self._text_id = -1  # STATUSTEXT.id of the last text sent
 
     def heartbeat(self, s: Snapshot) -> mavlink2.MAVLink_message:
         """HEARTBEAT: quadrotor, PX4, PX4 custom mode."""
@@ -459,8 +462,19 @@ class TelemetryBuilder:
         )  # fmt: skip
 
     def statustext(self, severity: int, text: str) -> mavlink2.MAVLink_message:
-        """STATUSTEXT (text truncated to 50 characters)."""
-        return self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50])
+        """STATUSTEXT, the first 50 characters only (see :meth:`statustext_chunks`)."""
+        return self.statustext_chunks(severity, text)[0]
+
+    def statustext_chunks(self, severity: int, text: str) -> list[mavlink2.MAVLink_message]:
+        """STATUSTEXT as PX4 sends it: one message per 50-character chunk, all with the
+        same ``id`` (one more per text), ``chunk_seq`` 0, 1, ...; a text of 50 characters
+        or fewer is one message (chunk_seq 0)."""
+        raw = text.encode("ascii", "replace")[:MAX_STATUSTEXT_BYTES] or b" "
+        self._text_id = (self._text_id + 1) & 0xFFFF
+        return [
+            self.mav.statustext_encode(severity, raw[i : i + 50], self._text_id, k)
+            for k, i in enumerate(range(0, len(raw), 50))
+        ]
 
     _table = {
         M.MAVLINK_MSG_ID_ATTITUDE: _attitude,

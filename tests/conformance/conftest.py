@@ -1,0 +1,182 @@
+"""Two vehicles, one suite: every conformance test runs against real PX4 v1.14.3 SIH and
+against our virtual Pixhawk (``sitl-plant run``), with the same client code.
+
+The ``vehicle`` fixture (session scope, parametrized ``px4`` / ``virtual``) is a
+:class:`Backend`: the offboard and GCS links (each behind a :class:`Relay`, so every test
+and MAVSDK get their own client although PX4 keeps only its first partner), the vehicle's
+system id and a clock helper (:meth:`Client.sleep_sim`, vehicle time). Both vehicles run
+faster than real time (:data:`SPEED`); every client waits on the vehicle clock.
+
+Expected differences: ``@differs(virtual="reason")`` marks a test ``xfail(strict=True)`` for
+that backend only, so a change that closes the difference shows up as XPASS (a failure).
+Each one is listed in ``docs/virtual-pixhawk.md`` ("Conformance with PX4").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conformance.client import Client
+from tests.conformance.relay import Relay
+
+#: simulation speed of both vehicles (x real time); clients live on the vehicle clock
+SPEED = float(os.environ.get("CONFORMANCE_SPEED", "4"))
+BACKENDS = ("px4", "virtual")
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def differs(**reasons: str):
+    """Mark a test as an expected difference on the named backends (strict xfail)."""
+    return pytest.mark.differs(reasons)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "differs(reasons): expected difference per backend")
+    config.addinivalue_line("markers", "conformance: runs against PX4 SIH and the virtual Pixhawk")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        mark = item.get_closest_marker("differs")
+        cs = getattr(item, "callspec", None)
+        if mark is None or cs is None:
+            continue
+        backend = cs.params.get("vehicle")
+        reason = mark.args[0].get(backend)
+        if reason:
+            item.add_marker(pytest.mark.xfail(strict=True, reason=f"{backend}: {reason}"))
+
+
+@dataclasses.dataclass
+class Backend:
+    """One vehicle under test.
+
+    Attributes
+    ----------
+    name : "px4" or "virtual".
+    sysid : the vehicle's MAVLink system id.
+    offboard, gcs : relays in front of the vehicle's offboard / GCS UDP links.
+    speed : simulation speed (x real time).
+    """
+
+    name: str
+    sysid: int
+    offboard: Relay
+    gcs: Relay
+    speed: float
+    stop: object = None
+    param_set: object = None  # callable(name, value) through the vehicle's own console
+    _clients: list = dataclasses.field(default_factory=list)
+
+    def client(self, link: str = "offboard", **kw) -> Client:
+        relay = self.offboard if link == "offboard" else self.gcs
+        c = Client(relay.url, self.sysid, **kw)
+        self._clients.append(c)
+        c.wait_clock(60.0)
+        assert c.wait_until(lambda: c.hb is not None, 3.0), f"{self.name}: no HEARTBEAT"
+        return c
+
+    def close_clients(self) -> None:
+        while self._clients:
+            self._clients.pop().close()
+
+
+def _free_udp() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start_px4() -> Backend:
+    sys.path.insert(0, str(ROOT / "tests"))
+    from px4_harness import start_or_fail
+
+    px4 = start_or_fail("sih", speed=SPEED)
+    off = Relay(("127.0.0.1", px4.ports["offboard_listen"]))
+    gcs = Relay(("127.0.0.1", px4.ports["gcs_listen"]))
+    return Backend("px4", px4.sysid, off, gcs, SPEED, stop=px4.stop)
+
+
+def _start_virtual() -> Backend:
+    ports = [_free_udp() for _ in range(4)]
+    log = tempfile.NamedTemporaryFile(prefix="conformance-virtual-", suffix=".log", delete=False)
+    cmd = [
+        sys.executable, "-m", "sitl_plant.cli", "run", "--hil-link", "memory",
+        "--speed", f"{SPEED:g}",
+        "--offboard-bind", f"127.0.0.1:{ports[0]}", "--offboard-remote", f"127.0.0.1:{ports[1]}",
+        "--gcs-bind", f"127.0.0.1:{ports[2]}", "--gcs-remote", f"127.0.0.1:{ports[3]}",
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+
+    def stop() -> None:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        log.close()
+
+    off = Relay(("127.0.0.1", ports[0]))
+    gcs = Relay(("127.0.0.1", ports[2]))
+    return Backend("virtual", 1, off, gcs, SPEED, stop=stop)
+
+
+@pytest.fixture(scope="session", params=BACKENDS)
+def vehicle(request):
+    """The vehicle under test (see module docstring); ready: position valid, disarmed."""
+    b = _start_px4() if request.param == "px4" else _start_virtual()
+    try:
+        c = b.client()
+        assert c.wait_until(
+            lambda: "HOME_POSITION" in c.last and c.hb is not None, 60.0, wall_cap_s=120.0
+        ), f"{b.name}: no HOME_POSITION"
+        b.close_clients()
+        yield b
+    finally:
+        b.close_clients()
+        b.offboard.close()
+        b.gcs.close()
+        b.stop()
+
+
+@pytest.fixture
+def off(vehicle):
+    """A pymavlink client on the offboard link; the vehicle is left disarmed and on the
+    ground in AUTO.LOITER afterwards."""
+    c = vehicle.client()
+    yield c
+    settle(c)
+    vehicle.close_clients()
+
+
+@pytest.fixture
+def gcs(vehicle):
+    c = vehicle.client("gcs", source_system=255)
+    yield c
+
+
+def settle(c: Client) -> None:
+    """Back to the start state: landed, disarmed, AUTO.LOITER (wall cap ~60 s)."""
+    from pymavlink.dialects.v20 import common as M
+
+    c.stream(None)
+    if c.armed():
+        c.command(M.MAV_CMD_NAV_LAND)
+        c.wait_armed(False, sim_s=40.0)
+    if c.armed():
+        c.disarm(force=True)
+        c.wait_armed(False, sim_s=3.0)
+    c.set_mode("LOITER")
+    time.sleep(0.05)
