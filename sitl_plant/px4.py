@@ -26,10 +26,15 @@ Instances and ports (instance N is system id N+1)
 | GCS ("normal" mode) | UDP 18570+N | UDP 14550 |
 | external simulator | TCP client of 4560+N, or UDP 14560+N with ``--udp`` | |
 
-PX4 answers the address it last heard from, so a client that *sends first* to
-14580+N / 18570+N (``udpout:127.0.0.1:14580+N``) gets its own stream and never collides
-with another instance on the shared 14540/14549/14550 ports. Instances are reserved with
-a lock file per instance, so parallel tests (and parallel developers) never share one.
+PX4 answers the *first* address it hears from on a link, and only that one, for the rest
+of its life (``MavlinkReceiver``: the partner address is set once; observed on the
+bundled build: a second client on 18570+N gets nothing). So a client that *sends first*
+to 14580+N / 18570+N (``udpout:127.0.0.1:14580+N``) gets its own stream and never
+collides with another instance on the shared 14540/14549/14550 ports, but an instance
+shared by several clients in turn (tests in a module) needs :meth:`Px4Sitl.share_links`:
+a :class:`LinkHub` per link is PX4's one partner and relays to every local client.
+Instances are reserved with a lock file per instance, so parallel tests (and parallel
+developers) never share one.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import hashlib
+import math
 import os
 import shutil
 import signal
@@ -62,8 +68,26 @@ def _repo_root() -> Path | None:
     return here if (here / "pyproject.toml").exists() else None
 
 
+def _main_checkout(root: Path) -> Path | None:
+    """For a git worktree (``.git`` is a file), the main checkout it belongs to."""
+    git = root / ".git"
+    try:
+        if not git.is_file():
+            return None
+        gitdir = Path(git.read_text().split("gitdir:", 1)[1].strip())
+        common = gitdir / (gitdir / "commondir").read_text().strip()
+        return common.resolve().parent
+    except (OSError, IndexError):
+        return None
+
+
 def find_px4() -> tuple[Path | None, str]:
-    """The PX4 bundle directory, or ``None`` and the reason none is usable."""
+    """The PX4 bundle directory, or ``None`` and the reason none is usable.
+
+    Looks in ``$PX4_SITL_DIR`` if set (and nowhere else); otherwise in
+    ``../shared/px4-sitl`` beside the repository, beside the main checkout when the
+    repository is a git worktree, and beside the current directory.
+    """
     env = os.environ.get("PX4_SITL_DIR")
     candidates: list[Path] = []
     if env:
@@ -72,6 +96,9 @@ def find_px4() -> tuple[Path | None, str]:
         root = _repo_root()
         if root is not None:
             candidates.append(root / DEFAULT_RELATIVE)
+            main = _main_checkout(root)
+            if main is not None and main != root:
+                candidates.append(main / DEFAULT_RELATIVE)
         candidates.append(Path.cwd() / DEFAULT_RELATIVE)
     for c in candidates:
         if (c / "px4-sitl").is_file() and (c / "bin" / "px4").is_file():
@@ -90,34 +117,80 @@ def runnable_copy(bundle: Path, cache_root: Path | None = None) -> Path:
     """
     st = (bundle / "bin" / "px4").stat()
     key = hashlib.sha256(f"{bundle}:{st.st_size}:{st.st_mtime_ns}".encode()).hexdigest()[:12]
-    root = cache_root or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    dest = root / "smcnn-px4-sitl" / key
-    if (dest / ".complete").exists():
-        return dest
-    dest.parent.mkdir(parents=True, exist_ok=True)
+    roots = [cache_root] if cache_root else _cache_roots()
+    for root in roots:
+        dest = root / "smcnn-px4-sitl" / key
+        if (dest / ".complete").exists():
+            return dest
+        try:
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            return _make_copy(bundle, dest, key)
+        except OSError as exc:
+            why = f"cannot make a runnable copy of {bundle} in {dest.parent}: {exc}"
+    raise Px4Unavailable(why)
+
+
+def _cache_roots() -> list[Path]:
+    """``$XDG_CACHE_HOME`` or ``~/.cache``, then the temporary directory (read-only home)."""
+    roots = []
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if xdg:
+        roots.append(Path(xdg))
+    else:
+        try:
+            roots.append(Path.home() / ".cache")
+        except RuntimeError:  # no home directory at all
+            pass
+    roots.append(Path(tempfile.gettempdir()) / f"smcnn-cache-{os.getuid()}")
+    return roots
+
+
+def _make_copy(bundle: Path, dest: Path, key: str) -> Path:
+    """Copy ``bundle`` to ``dest`` (under a lock, atomically by rename); see above."""
     with open(dest.parent / f"{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if (dest / ".complete").exists():
             return dest
         tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{key}-"))
         shutil.rmtree(tmp)
-        shutil.copytree(bundle, tmp, symlinks=True)
-        for path in tmp.rglob("*"):
-            if not path.is_symlink():
-                path.chmod(path.stat().st_mode | 0o200)
-        bindir = tmp / "bin"
-        for alias in bindir.iterdir():
-            if alias.name.startswith("px4-") and not alias.is_symlink():
-                if alias.stat().st_size < 16 and alias.read_text().strip() == "px4":
-                    alias.unlink()
-                    alias.symlink_to("px4")
-        for exe in (tmp / "px4-sitl", bindir / "px4"):
-            exe.chmod(exe.stat().st_mode | 0o755)
-        (tmp / ".complete").write_text("ok\n")
+        try:
+            _fill_copy(bundle, tmp)
+        except BaseException:
+            _force_rmtree(tmp)
+            raise
         if dest.exists():
-            shutil.rmtree(dest)
+            _force_rmtree(dest)
         tmp.rename(dest)
     return dest
+
+
+def _force_rmtree(path: Path) -> None:
+    """Remove a tree even where the copy kept the bundle's read-only modes."""
+    if not path.exists():
+        return
+    for p in [path, *path.rglob("*")]:
+        if p.is_dir() and not p.is_symlink():
+            p.chmod(p.stat().st_mode | 0o700)
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def _fill_copy(bundle: Path, tmp: Path) -> None:
+    """Copy ``bundle`` into ``tmp``, aliases as symlinks, marked complete."""
+    # copy2 keeps the bundle's modes: a read-only bundle gives read-only directories,
+    # so make everything owner-writable before touching the aliases
+    shutil.copytree(bundle, tmp, symlinks=True)
+    for path in [tmp, *tmp.rglob("*")]:
+        if not path.is_symlink():
+            path.chmod(path.stat().st_mode | 0o200)
+    bindir = tmp / "bin"
+    for alias in bindir.iterdir():
+        if alias.name.startswith("px4-") and not alias.is_symlink():
+            if alias.stat().st_size < 16 and alias.read_text().strip() == "px4":
+                alias.unlink()
+                alias.symlink_to("px4")
+    for exe in (tmp / "px4-sitl", bindir / "px4"):
+        exe.chmod(exe.stat().st_mode | 0o755)
+    (tmp / ".complete").write_text("ok\n")
 
 
 def _udp_free(port: int) -> bool:
@@ -151,12 +224,18 @@ def instance_ports(instance: int) -> dict[str, int]:
 
 
 def reserve_instance(
-    lock_dir: Path | None = None, exclude: tuple[int, ...] = ()
+    lock_dir: Path | None = None, exclude: tuple[int, ...] = (), only: int | None = None
 ) -> tuple[int, object]:
-    """A free instance number and the open lock file that holds it (close to release)."""
+    """A free instance number and the open lock file that holds it (close to release).
+
+    ``exclude``: instances not to hand out (e.g. 0, to test a system id other than 1);
+    ``only``: this instance or none (Px4Unavailable if it is taken).
+    """
     lock_dir = lock_dir or Path(tempfile.gettempdir()) / "smcnn-px4-instances"
     lock_dir.mkdir(parents=True, exist_ok=True)
-    for n in INSTANCE_RANGE:
+    if only is not None and only not in INSTANCE_RANGE:
+        raise Px4Unavailable(f"PX4 instance {only} out of range {INSTANCE_RANGE}")
+    for n in INSTANCE_RANGE if only is None else (only,):
         if n in exclude:
             continue
         f = open(lock_dir / f"{n}.lock", "w")  # noqa: SIM115 - held for the instance's life
@@ -174,6 +253,8 @@ def reserve_instance(
         ):
             return n, f
         f.close()
+    if only is not None:
+        raise Px4Unavailable(f"PX4 instance {only} is in use (lock or ports taken)")
     raise Px4Unavailable("no free PX4 instance (all of 0..18 are in use)")
 
 
@@ -196,6 +277,7 @@ class Px4Sitl:
     process: subprocess.Popen
     home: Path
     _lock: object = None
+    hubs: dict = dataclasses.field(default_factory=dict)
 
     @property
     def sysid(self) -> int:
@@ -207,12 +289,27 @@ class Px4Sitl:
 
     @property
     def offboard_url(self) -> str:
-        """pymavlink URL of the offboard link: send first, PX4 answers this socket."""
-        return f"udpout:127.0.0.1:{self.ports['offboard_listen']}"
+        """pymavlink URL of the offboard link: PX4's port (send first, PX4 answers this
+        socket and no later one), or its hub after :meth:`share_links`."""
+        hub = self.hubs.get("offboard")
+        port = hub.port if hub is not None else self.ports["offboard_listen"]
+        return f"udpout:127.0.0.1:{port}"
 
     @property
     def gcs_url(self) -> str:
-        return f"udpout:127.0.0.1:{self.ports['gcs_listen']}"
+        """pymavlink URL of the GCS link (as :attr:`offboard_url`)."""
+        hub = self.hubs.get("gcs")
+        port = hub.port if hub is not None else self.ports["gcs_listen"]
+        return f"udpout:127.0.0.1:{port}"
+
+    def share_links(self) -> Px4Sitl:
+        """Put a :class:`LinkHub` in front of the offboard and GCS links, so that any
+        number of clients, one after the other or at once, can use this instance through
+        :attr:`offboard_url` / :attr:`gcs_url`. Call it before any client sends."""
+        for name, key in (("offboard", "offboard_listen"), ("gcs", "gcs_listen")):
+            if name not in self.hubs:
+                self.hubs[name] = LinkHub(self.ports[key])
+        return self
 
     def console(self) -> str:
         try:
@@ -266,6 +363,8 @@ class Px4Sitl:
                 except ProcessLookupError:
                     pass
                 self.process.wait(5)
+        for hub in self.hubs.values():
+            hub.close()
         if self._lock is not None:
             self._lock.close()
             self._lock = None
@@ -282,6 +381,7 @@ def start_px4(
     mode: str = "sih",
     *,
     instance: int | None = None,
+    lock: object = None,
     speed: float = 1.0,
     udp: bool = False,
     workdir: Path | None = None,
@@ -292,7 +392,16 @@ def start_px4(
     """Start PX4 SITL (``sih`` or ``external``) on a free instance; wait until ready.
 
     For ``external``, start the simulator first (or pass ``wait=False`` and wait after
-    connecting it): PX4 is not ready before it has sensors.
+    connecting it): PX4 is not ready before it has sensors. To open the simulator on
+    PX4's port before PX4 starts, reserve the instance first and pass both::
+
+        n, lock = reserve_instance()
+        ... open TCP 4560+n (or UDP to 14560+n) ...
+        px4 = start_px4("external", instance=n, lock=lock, wait=False)
+
+    ``lock`` (from :func:`reserve_instance`) is then held by the returned
+    :class:`Px4Sitl` and released by :meth:`Px4Sitl.stop`; with ``instance`` but no
+    ``lock`` the caller is responsible for the instance being free.
 
     Raises
     ------
@@ -300,14 +409,24 @@ def start_px4(
     """
     if mode not in ("sih", "external"):
         raise ValueError(f"mode must be 'sih' or 'external', not {mode!r}")
+    if udp and mode != "external":
+        raise ValueError("udp applies to mode 'external' only")
+    if not (speed > 0.0 and speed < 100.0):
+        raise ValueError(f"speed must be in (0, 100), got {speed}")
     if bundle is None:
         bundle, why = find_px4()
         if bundle is None:
             raise Px4Unavailable(why)
-    home = runnable_copy(bundle)
-    lock = None
-    if instance is None:
-        instance, lock = reserve_instance()
+    try:
+        home = runnable_copy(bundle)
+        if instance is None:
+            if lock is not None:
+                raise ValueError("lock without instance")
+            instance, lock = reserve_instance()
+    except BaseException:
+        if lock is not None:
+            lock.close()
+        raise
     workdir = Path(workdir or tempfile.mkdtemp(prefix=f"px4-{mode}-{instance}-"))
     workdir.mkdir(parents=True, exist_ok=True)
     console_path = workdir / "console.txt"
@@ -315,18 +434,21 @@ def start_px4(
     if speed != 1.0:
         cmd += ["--speed", f"{speed:g}"]
     if udp:
-        if mode != "external":
-            raise ValueError("udp applies to mode 'external' only")
         cmd.append("--udp")
-    with open(console_path, "wb") as out:
-        proc = subprocess.Popen(
-            cmd,
-            cwd=workdir,
-            stdin=subprocess.DEVNULL,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
+    try:
+        with open(console_path, "wb") as out:
+            proc = subprocess.Popen(
+                cmd,
+                cwd=workdir,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+    except BaseException:
+        if lock is not None:
+            lock.close()
+        raise
     px4 = Px4Sitl(mode, instance, workdir, console_path, proc, home, lock)
     if wait:
         try:
@@ -335,3 +457,178 @@ def start_px4(
             px4.stop()
             raise
     return px4
+
+
+# ===================================================================== a client on PX4's clock
+class Px4Link:
+    """A pymavlink client of one PX4 link that sends first and keeps PX4's clock.
+
+    PX4 answers the address it last heard from, so the link sends a HEARTBEAT
+    (MAV_TYPE_ONBOARD_CONTROLLER, component 191) at once and every wall second while it
+    is read. :attr:`px4_time_s` is the newest ``time_boot_ms`` PX4 sent (sim time, which
+    runs ``--speed`` times faster than the wall clock, or slower on a loaded machine).
+
+    Parameters
+    ----------
+    url : pymavlink URL, e.g. ``Px4Sitl.offboard_url`` (``udpout:127.0.0.1:14580+N``).
+    sysid : PX4's system id (instance + 1); messages from other systems are ignored.
+    source_system : our system id.
+    """
+
+    def __init__(self, url: str, sysid: int, source_system: int = 246) -> None:
+        os.environ.setdefault("MAVLINK20", "1")
+        from pymavlink import mavutil
+
+        self._mavutil = mavutil
+        self.conn = mavutil.mavlink_connection(
+            url, source_system=source_system, source_component=191, dialect="common"
+        )
+        self.sysid = sysid
+        self.px4_time_s = math.nan
+        self._last_hb = -math.inf
+
+    @property
+    def mav(self):
+        """The pymavlink MAVLink object (``link.mav.command_long_send(...)``)."""
+        return self.conn.mav
+
+    def heartbeat(self, force: bool = False) -> None:
+        """Our HEARTBEAT, at most once per wall second unless ``force``."""
+        now = time.monotonic()
+        if force or now - self._last_hb >= 1.0:
+            self.conn.mav.heartbeat_send(18, 8, 0, 0, 0)  # ONBOARD_CONTROLLER, INVALID
+            self._last_hb = now
+
+    def recv(self, timeout_s: float = 0.1):
+        """The next message from PX4's system (or None); updates :attr:`px4_time_s`."""
+        self.heartbeat()
+        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+        if msg is None or msg.get_type() == "BAD_DATA" or msg.get_srcSystem() != self.sysid:
+            return None
+        t_ms = getattr(msg, "time_boot_ms", None)
+        if t_ms is not None and msg.get_srcComponent() == 1:
+            self.px4_time_s = t_ms * 1e-3
+        return msg
+
+    def wait_clock(self, wall_cap_s: float = 60.0) -> float:
+        """Block until PX4's clock is known (a message with ``time_boot_ms``); returns it."""
+        deadline = time.monotonic() + wall_cap_s
+        while not math.isfinite(self.px4_time_s):
+            if time.monotonic() > deadline:
+                raise Px4Unavailable(f"no time_boot_ms from system {self.sysid} in {wall_cap_s} s")
+            self.recv(0.2)
+        return self.px4_time_s
+
+    def wait_for(self, predicate, px4_s: float, wall_cap_s: float = 300.0, what: str = ""):
+        """The first message for which ``predicate(msg)`` is true, within ``px4_s`` seconds
+        of PX4's clock (from now); ``wall_cap_s`` is only a generous wall-clock cap.
+
+        Raises
+        ------
+        TimeoutError : not seen in time (the message says on which clock).
+        """
+        t0 = self.wait_clock(min(wall_cap_s, 60.0))
+        deadline = time.monotonic() + wall_cap_s
+        while True:
+            msg = self.recv(0.2)
+            if msg is not None and predicate(msg):
+                return msg
+            if self.px4_time_s - t0 > px4_s:
+                raise TimeoutError(f"{what or 'condition'}: not within {px4_s} s of PX4 time")
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"{what or 'condition'}: wall-clock cap {wall_cap_s} s reached after "
+                    f"{self.px4_time_s - t0:.1f} s of PX4 time"
+                )
+
+    def sleep_px4(self, px4_s: float, wall_cap_s: float = 300.0) -> None:
+        """Read (and drop) messages for ``px4_s`` seconds of PX4's clock."""
+        t0 = self.wait_clock(min(wall_cap_s, 60.0))
+        deadline = time.monotonic() + wall_cap_s
+        while self.px4_time_s - t0 < px4_s and time.monotonic() < deadline:
+            self.recv(0.2)
+
+    def wait_local_position(self, px4_s: float = 30.0, wall_cap_s: float = 300.0):
+        """The first LOCAL_POSITION_NED (PX4 sends it once its local position is valid,
+        xy and z) within ``px4_s`` of PX4's clock."""
+        return self.wait_for(
+            lambda m: m.get_type() == "LOCAL_POSITION_NED", px4_s, wall_cap_s, "local position"
+        )
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self) -> Px4Link:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class LinkHub:
+    """One PX4 UDP link shared by several local clients.
+
+    PX4 answers only the first address it hears from on a link. The hub claims that
+    place at once (one byte, which PX4's receiver takes as its partner and cannot parse)
+    and then relays: every datagram a client sends to :attr:`port` goes to PX4, and
+    every datagram from PX4 goes to each client heard from in the last ``client_ttl_s``
+    wall seconds. Clients use ``udpout:127.0.0.1:<port>`` and must send first (pymavlink
+    and MAVSDK send heartbeats).
+    """
+
+    def __init__(self, px4_port: int, client_ttl_s: float = 30.0) -> None:
+        import threading
+
+        self.px4 = ("127.0.0.1", px4_port)
+        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.up.bind(("127.0.0.1", 0))
+        self.down = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.down.bind(("127.0.0.1", 0))
+        self.port = self.down.getsockname()[1]
+        self.ttl_s = client_ttl_s
+        self.clients: dict[tuple[str, int], float] = {}
+        self.relayed_up = 0
+        self.relayed_down = 0
+        self._stop = threading.Event()
+        self._send(self.up, b"\x00", self.px4)  # become PX4's partner on this link
+        self._thread = threading.Thread(target=self._run, name=f"px4-hub-{px4_port}", daemon=True)
+        self._thread.start()
+
+    @staticmethod
+    def _send(sock: socket.socket, data: bytes, dst: tuple[str, int]) -> None:
+        try:
+            sock.sendto(data, dst)
+        except OSError:  # ICMP port unreachable from a gone client, or PX4 not up yet
+            pass
+
+    def _run(self) -> None:
+        import select
+
+        while not self._stop.is_set():
+            try:
+                readable, _, _ = select.select([self.up, self.down], [], [], 0.2)
+            except (OSError, ValueError):
+                return
+            now = time.monotonic()
+            for sock in readable:
+                try:
+                    data, src = sock.recvfrom(65536)
+                except OSError:
+                    continue
+                if sock is self.down:
+                    self.clients[src] = now
+                    self._send(self.up, data, self.px4)
+                    self.relayed_up += 1
+                elif src == self.px4:
+                    for client, seen in list(self.clients.items()):
+                        if now - seen > self.ttl_s:
+                            del self.clients[client]
+                        else:
+                            self._send(self.down, data, client)
+                    self.relayed_down += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.up.close()
+        self.down.close()

@@ -192,11 +192,61 @@ def test_garbage_and_unexpected_messages_are_counted(quad_config):
 
 
 def test_wrong_system_id_is_ignored(quad_config):
+    # GIVEN a plant told to accept system 1 only (--autopilot-sysid 1)
     ap = codec.ScriptedAutopilot([1.0] * 4, armed=True, boot_us=0, system_id=7)
-    plant, _ = make_plant(quad_config, ap, duration_s=0.1, speed=10.0)
+    plant, _ = make_plant(quad_config, ap, duration_s=0.1, speed=10.0, autopilot_system_id=1)
     plant.run()
+    # THEN an autopilot speaking as system 7 is ignored and the vehicle stays on the ground
     assert plant.stats.wrong_system > 0
     assert plant.phase == "boot" and plant.stats.physics_periods == 0
+
+
+def test_autopilot_system_id_is_learned_from_its_first_heartbeat(quad_config):
+    # GIVEN the default plant (autopilot_system_id 0 = learn) and an autopilot that is
+    # system 3 (PX4 instance 2), greeting as PX4 does: SET_MESSAGE_INTERVAL, then HEARTBEAT
+    ap = codec.ScriptedAutopilot([0.6] * 4, armed=True, boot_us=0, system_id=3)
+    intruder = codec.HilEncoder(9, 1)
+    sent = []
+
+    def feed(data):
+        out = ap.feed(data)
+        if ap.answered > 10:  # once locked, another system tries to drive the motors
+            out.append(intruder.hil_actuator_controls(ap.last_sensor_usec, [0.0] * 4, False))
+            sent.append(1)
+        return out
+
+    plant, transport = make_plant(quad_config, ap, duration_s=0.5)
+    transport._peer = feed
+    assert plant.autopilot_sysid is None
+    plant.run()
+    # THEN it locks to system 3, flies on its commands (0.6 > hover: it climbs) ...
+    assert plant.autopilot_sysid == 3
+    assert plant.phase == "lockstep" and plant.stats.physics_periods > 100
+    assert plant.state.pos_enu_m[2] > 0.0
+    # ... the SET_MESSAGE_INTERVAL that came before the HEARTBEAT was kept and answered
+    assert (511, 0) in ap.command_acks
+    # ... and system 9's disarmed commands are counted and ignored
+    assert sent and plant.stats.wrong_system == len(sent)
+    assert min(plant.rotor_cmd.omega_rpm) > 0.0
+
+
+def test_autopilot_system_id_is_learned_from_hil_actuator_controls(quad_config):
+    # GIVEN an autopilot that never sends a HEARTBEAT, only HIL_ACTUATOR_CONTROLS
+    ap = codec.ScriptedAutopilot([0.6] * 4, armed=True, boot_us=0, system_id=5)
+
+    def feed(data):
+        return [b for b in ap.feed(data) if b[7:10] == bytes((93, 0, 0))]  # msg id 93 only
+
+    plant, transport = make_plant(quad_config, ap, duration_s=0.2)
+    transport._peer = feed
+    plant.run()
+    assert plant.autopilot_sysid == 5 and plant.stats.physics_periods > 0
+    assert plant.stats.wrong_system == 0
+
+
+def test_autopilot_system_id_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="autopilot_system_id"):
+        RunnerConfig(autopilot_system_id=256)
 
 
 def test_set_message_interval_is_honoured_and_acked(quad_config):

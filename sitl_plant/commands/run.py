@@ -5,7 +5,10 @@
 wire contract over loopback (UDP, or TCP with ``--hil-tcp``); with ``--hil-link memory``
 both run in one thread and exchange the same encoded HIL bytes in memory. ``--autopilot external``
 runs the plant alone, for a real PX4 SITL / HITL or any autopilot that speaks PX4's
-simulator protocol. The contract and the PX4 command lines are in ``docs/hil.md``.
+simulator protocol. ``--autopilot px4`` runs the plant with the bundled real PX4 v1.14.3
+SITL as its autopilot: it opens the plant's HIL server for a free PX4 instance N (TCP
+4560+N, or UDP to 14560+N with ``--hil-udp``), starts ``px4-sitl external -i N`` and stops
+it on exit. The contract and the PX4 command lines are in ``docs/hil.md``.
 """
 
 from __future__ import annotations
@@ -37,6 +40,14 @@ DEFAULT_TCP_PORT = 4560
 _SC = SensorConfig()  # defaults of the sensor configuration
 
 
+class _GivenAction(argparse.Action):
+    """Store the value and note that the option was given (``args.<dest>_given``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_given", True)
+
+
 def _floats(n: int):
     def parse(text: str) -> tuple[float, ...]:
         try:
@@ -56,9 +67,13 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     link.add_argument(
         "--hil-udp",
         metavar="HOST:PORT",
+        nargs="?",
+        const=DEFAULT_UDP,
         default=DEFAULT_UDP,
+        action=_GivenAction,
         help="UDP: send to the autopilot here, take answers on the sending socket "
-        f"(default {DEFAULT_UDP}, PX4's 'simulator_mavlink start -u 14560')",
+        f"(default {DEFAULT_UDP}, PX4's 'simulator_mavlink start -u 14560'; with "
+        "--autopilot px4: 127.0.0.1:14560+N, UDP instead of TCP)",
     )
     link.add_argument(
         "--hil-udp-bind", metavar="HOST:PORT", default="127.0.0.1:0", help="our UDP address"
@@ -72,7 +87,11 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
         help=f"be a TCP server instead (default 127.0.0.1:{DEFAULT_TCP_PORT}; PX4 connects)",
     )
     link.add_argument(
-        "--autopilot-sysid", type=int, default=1, help="accept only this system id (0 = any)"
+        "--autopilot-sysid",
+        type=int,
+        default=0,
+        help="accept only this MAVLink system id; 0 (default) = learn it from the "
+        "autopilot's first HEARTBEAT / HIL_ACTUATOR_CONTROLS and lock to it",
     )
     loop = p.add_argument_group("loop")
     loop.add_argument(
@@ -140,9 +159,10 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--autopilot",
-        choices=("virtual", "external"),
+        choices=("virtual", "external", "px4"),
         default="virtual",
-        help="virtual: also run our virtual Pixhawk; external: the plant alone",
+        help="virtual: also run our virtual Pixhawk; external: the plant alone; px4: the "
+        "plant flown by the bundled real PX4 SITL (started and stopped here)",
     )
     p.add_argument(
         "--hil-link",
@@ -154,6 +174,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING, ...")
     add_plant_arguments(p)
+    _add_px4_arguments(p)
     _add_vehicle_arguments(p)
     p.set_defaults(func=main)
 
@@ -322,6 +343,8 @@ def main(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 2
+    if args.autopilot == "px4":
+        return _main_px4(args)
     memory = getattr(args, "hil_link", "udp") == "memory"
     if memory:
         if vehicle is None or not hasattr(vehicle, "open_memory_link"):
@@ -395,3 +418,182 @@ def _main_memory(args: argparse.Namespace, vehicle) -> int:
         return 0
     finally:
         transport.close()
+
+
+# ----------------------------------------------------------------------------- real PX4
+def _add_px4_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("real PX4 (--autopilot px4; PX4 found via $PX4_SITL_DIR)")
+    g.add_argument(
+        "--px4-instance", type=int, default=None, metavar="N",
+        help="PX4 instance (system id N+1; default: the first free one)",
+    )  # fmt: skip
+    g.add_argument(
+        "--px4-workdir", default=None, metavar="DIR",
+        help="PX4's working directory (console.txt, log/*.ulg; default: a temporary one)",
+    )  # fmt: skip
+
+
+class PlantWithPx4:
+    """Our plant (in a thread) flown by a real PX4 SITL ``external`` instance.
+
+    Made by :func:`start_plant_with_px4`; :meth:`stop` stops both (idempotent).
+
+    Attributes
+    ----------
+    plant : HilPlant
+    px4 : sitl_plant.px4.Px4Sitl
+    transport : TcpServer | UdpClient
+    """
+
+    def __init__(self, plant: HilPlant, px4, transport, stop: threading.Event) -> None:
+        self.plant = plant
+        self.px4 = px4
+        self.transport = transport
+        self.stop_event = stop
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, name="hil-plant", daemon=True)
+
+    def _run(self) -> None:
+        try:
+            self.plant.run(self.stop_event)
+        except BaseException as exc:  # reported by stop(); PX4 must still be stopped
+            LOG.exception("plant crashed")
+            self.error = exc
+        finally:
+            self.stop_event.set()
+
+    @property
+    def alive(self) -> bool:
+        """Both the plant and PX4 are running."""
+        return self.thread.is_alive() and self.px4.process.poll() is None
+
+    def links(self) -> str:
+        """Where the offboard and GCS links are (human-readable, several lines)."""
+        n, ports = self.px4.instance, self.px4.ports
+        return (
+            f"PX4 v1.14.3 SITL external, instance {n}, MAVLink system id {n + 1}\n"
+            f"  offboard / MAVSDK: udpout:127.0.0.1:{ports['offboard_listen']} (send first; "
+            f"PX4 also sends to UDP {ports['offboard_send']})\n"
+            f"  GCS / QGC:         udpout:127.0.0.1:{ports['gcs_listen']} (send first; "
+            f"PX4 also sends to UDP {ports['gcs_send']})\n"
+            f"  HIL link:          {self.hil_link()}\n"
+            f"  PX4 console:       {self.px4.console_path}\n"
+            f"  fly it:            autopilot fly config/missions/step.yaml --connect "
+            f"udpout:127.0.0.1:{ports['offboard_listen']} --sysid {n + 1}"
+        )
+
+    def hil_link(self) -> str:
+        if isinstance(self.transport, TcpServer):
+            host, port = self.transport.local_address
+            return f"TCP server {host}:{port} (PX4 connects)"
+        host, port = self.transport.target
+        return f"UDP to {host}:{port} (PX4 binds it)"
+
+    def stop(self, timeout_s: float = 10.0) -> int | None:
+        """Stop PX4 first (it must not outlive us), then the plant; PX4's exit status."""
+        rc = self.px4.stop(timeout_s)
+        self.stop_event.set()
+        if self.thread.is_alive() and self.thread is not threading.current_thread():
+            self.thread.join(5.0)
+        self.transport.close()
+        return rc
+
+    def __enter__(self) -> PlantWithPx4:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def start_plant_with_px4(args: argparse.Namespace, *, exclude_instances=()) -> PlantWithPx4:
+    """Open the plant's HIL link for a free PX4 instance, start the plant, then PX4.
+
+    The instance is reserved first (``--px4-instance`` or the first free one not in
+    ``exclude_instances``) so that the plant's server is listening on 4560+N (or sends to
+    14560+N with ``--hil-udp``) before PX4 starts; PX4 is started without waiting for
+    "Ready for takeoff!" (``px4.wait_ready()``). ``args.speed`` paces the plant and is
+    given to PX4 as ``--speed`` (its timeouts, e.g. COM_OF_LOSS_T, scale with it).
+
+    Raises
+    ------
+    sitl_plant.px4.Px4Unavailable, OSError, ConfigError, ValueError
+    """
+    from sitl_plant import px4 as px4mod
+
+    udp = bool(getattr(args, "hil_udp_given", False))
+    if args.hil_tcp is not None:
+        raise ValueError("--autopilot px4 picks the HIL port from the PX4 instance: drop --hil-tcp")
+    if args.speed == 0:
+        raise ValueError("--autopilot px4 needs a pace: --speed > 0 (PX4 runs in real time x F)")
+    if args.px4_instance is not None:
+        n, lock = px4mod.reserve_instance(only=args.px4_instance)
+    else:
+        n, lock = px4mod.reserve_instance(exclude=tuple(exclude_instances))
+    ports = px4mod.instance_ports(n)
+    transport = None
+    try:
+        if udp:
+            bind = parse_host_port(args.hil_udp_bind)
+            transport = UdpClient(("127.0.0.1", ports["sim_udp"]), bind)
+        else:
+            transport = TcpServer(("127.0.0.1", ports["sim_tcp"]))
+        plant = build_plant(args, transport)
+    except BaseException:
+        lock.close()
+        if transport is not None:
+            transport.close()
+        raise
+    stop = threading.Event()
+    px4 = px4mod.start_px4(
+        "external",
+        instance=n,
+        lock=lock,
+        udp=udp,
+        speed=args.speed,
+        workdir=Path(args.px4_workdir) if args.px4_workdir else None,
+        wait=False,
+    )
+    both = PlantWithPx4(plant, px4, transport, stop)
+    both.thread.start()
+    return both
+
+
+def _main_px4(args: argparse.Namespace) -> int:
+    """``--autopilot px4``: plant + real PX4 until Ctrl-C / SIGTERM / --duration / PX4 exit."""
+    import signal
+
+    from sitl_plant.px4 import Px4Unavailable
+
+    try:
+        both = start_plant_with_px4(args)
+    except (Px4Unavailable, ConfigError, ValueError, OSError) as exc:
+        print(f"error: --autopilot px4: {exc}", file=sys.stderr)
+        return 2
+
+    def on_sigterm(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_sigterm)
+    rc = 0
+    try:
+        print(both.links(), flush=True)
+        ready = False
+        while both.thread.is_alive():
+            if both.px4.process.poll() is not None:
+                print(f"error: PX4 exited ({both.px4.process.returncode}); console "
+                      f"{both.px4.console_path}", file=sys.stderr)  # fmt: skip
+                rc = 1
+                break
+            if not ready and "Ready for takeoff!" in both.px4.console():
+                ready = True
+                print(f"PX4 ready for takeoff (plant t={both.plant.time_usec * 1e-6:.1f} s, "
+                      f"autopilot system id {both.plant.autopilot_sysid})", flush=True)  # fmt: skip
+            both.thread.join(0.2)
+        if both.error is not None:
+            rc = 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        both.stop()
+    return rc

@@ -67,7 +67,9 @@ class RunnerConfig:
     lockstep_timeout_s : float
         Wall time [s] to wait for the answer to a HIL_SENSOR before re-sending it.
     autopilot_system_id : int
-        Accept messages only from this MAVLink system (0 = any).
+        Accept messages only from this MAVLink system. 0 (default) = learn it from the
+        first HEARTBEAT or HIL_ACTUATOR_CONTROLS and then lock to it (a real PX4
+        instance N is system N+1); relearned when a new TCP client connects.
     motor_order : tuple[int, ...]
         ``motor_order[i]`` = thesis rotor index (0-based) driven by output ``i``.
     duration_s : float
@@ -84,7 +86,7 @@ class RunnerConfig:
     heartbeat_period_s: float = 1.0
     actuator_timeout_s: float = 0.2
     lockstep_timeout_s: float = 1.0
-    autopilot_system_id: int = 1
+    autopilot_system_id: int = 0
     motor_order: tuple[int, ...] = (0, 1, 2, 3)
     duration_s: float = 0.0
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
@@ -106,6 +108,10 @@ class RunnerConfig:
             raise ValueError("speed 0 (as fast as possible) needs lockstep")
         if not self.lockstep_timeout_s > 0.0 or not self.actuator_timeout_s > 0.0:
             raise ValueError("timeouts must be > 0")
+        if not 0 <= self.autopilot_system_id <= 255:
+            raise ValueError(
+                f"autopilot_system_id must be in 0..255 (0 = learn), got {self.autopilot_system_id}"
+            )
 
     @property
     def substeps(self) -> int:
@@ -228,6 +234,10 @@ class HilPlant:
         self._next_state_usec = self.time_usec
         self._next_heartbeat_usec = self.time_usec
         self._peer_seen = False
+        # the autopilot's system id: configured, or learned from its first HEARTBEAT /
+        # HIL_ACTUATOR_CONTROLS (None until then); other messages wait in _unverified
+        self.autopilot_sysid: int | None = config.autopilot_system_id or None
+        self._unverified: list[mavlink2.MAVLink_message] = []
         self._peer_generation = getattr(transport, "generation", 0)
         self._pace_wall0: float | None = None
         self._pace_sim0 = 0
@@ -294,6 +304,9 @@ class HilPlant:
         self._last_act_usec = None
         self._dec = codec.HilDecoder()
         self._peer_seen = False
+        if not self.cfg.autopilot_system_id:  # a new client may be another PX4 instance
+            self.autopilot_sysid = None
+            self._unverified.clear()
         self._state_interval_us = self.cfg.state_interval_us
         self._pace_wall0 = None
 
@@ -470,13 +483,42 @@ class HilPlant:
                 self._handle(msg)
         self._sync_link_counters()
 
+    #: messages that teach the plant the autopilot's system id (cfg.autopilot_system_id 0)
+    _IDENTIFYING = (codec.MSG_ID_HIL_ACTUATOR_CONTROLS, codec.MSG_ID_HEARTBEAT)
+    #: messages from a not yet identified sender kept until the id is known
+    _MAX_UNVERIFIED = 16
+
     def _handle(self, msg: mavlink2.MAVLink_message) -> None:
-        sysid = self.cfg.autopilot_system_id
-        if sysid and msg.get_srcSystem() != sysid:
+        src = msg.get_srcSystem()
+        if self.autopilot_sysid is None:
+            if msg.get_msgId() not in self._IDENTIFYING:
+                # e.g. PX4's SET_MESSAGE_INTERVAL, sent before its first HEARTBEAT: not
+                # acted on before the sender is known, replayed if it turns out to be it
+                if len(self._unverified) < self._MAX_UNVERIFIED:
+                    self._unverified.append(msg)
+                else:
+                    self.stats.unexpected_messages += 1
+                    self._warn(
+                        "unidentified sender",
+                        f"{msg.get_type()} from system {src} before any HEARTBEAT or "
+                        "HIL_ACTUATOR_CONTROLS: ignored",
+                    )
+                return
+            self.autopilot_sysid = src
+            self._log.info(
+                "autopilot system id %d learned from its first %s; messages from other "
+                "systems are ignored from now on",
+                src,
+                msg.get_type(),
+            )
+            held, self._unverified = self._unverified, []
+            for m in held:
+                self._handle(m)
+        if src != self.autopilot_sysid:
             self.stats.wrong_system += 1
             self._warn(
                 "wrong system id",
-                f"{msg.get_type()} from system {msg.get_srcSystem()}, expected {sysid}",
+                f"{msg.get_type()} from system {src}, expected {self.autopilot_sysid}",
             )
             return
         if not self._peer_seen:
