@@ -94,6 +94,8 @@ class ScenarioFile:
     plant_dt_s: float = field(default=0.001, metadata={"gt": 0.0, "le": 0.01})
     band_m: float = field(default=0.02, metadata=POS)
     world: World = World()
+    offboard_rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
+    inner_rate_hz: float = field(default=250.0, metadata={"gt": 0.0, "le": 1000.0})
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,6 +120,12 @@ class Scenario:
         Disturbances and plant scaling.
     source : str
         The scenario file.
+    offboard_rate_hz : float
+        ``--loop px4`` only: rate [Hz] of the position loop and its SET_ATTITUDE_TARGET
+        stream (default 100 Hz, the daemon's ``rate_hz``).
+    inner_rate_hz : float
+        ``--loop px4`` only: rate [Hz] of the PX4 inner loop (default 250 Hz, one cycle
+        per HIL_SENSOR as PX4 SITL runs on our HIL link).
     """
 
     name: str
@@ -132,6 +140,8 @@ class Scenario:
     band_m: float
     world: World
     source: str
+    offboard_rate_hz: float = 100.0
+    inner_rate_hz: float = 250.0
 
 
 def scenario_dir() -> Path:
@@ -206,6 +216,8 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         band_m=f.band_m,
         world=f.world,
         source=str(path),
+        offboard_rate_hz=f.offboard_rate_hz,
+        inner_rate_hz=f.inner_rate_hz,
     )
 
 

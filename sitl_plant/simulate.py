@@ -1,6 +1,23 @@
-"""The in-process closed loop: one readable loop, top to bottom.
+"""The in-process closed loop: one readable loop, top to bottom, in two variants.
+
+``loop="own"`` (default; the thesis reproduction, Table 4.3)::
 
     environment -> plant -> state -> reference -> controller -> allocation -> plant
+
+``loop="px4"`` (the product loop: what ``autopilot fly`` flies through PX4)::
+
+    environment -> plant -> state -> reference -> position loop
+        -> SET_ATTITUDE_TARGET (the daemon's conversion: tilt/thrust limits, the thrust
+           map calibrated by the vehicle's MPC_THR_HOVER)
+        -> the vehicle parses it (:func:`sitl_plant.vehicle.offboard.parse_set_attitude_target`)
+        -> PX4 v1.14 inner loop (:mod:`sitl_plant.px4_model`, as the virtual Pixhawk)
+        -> motor commands [0, 1] -> the plant's HIL motor mapping -> plant
+
+In the product loop the position loop runs at ``scenario.offboard_rate_hz`` (the
+daemon's 100 Hz) and the inner loop at ``scenario.inner_rate_hz`` (PX4 SITL's 250 Hz),
+each holding its output in between; the setpoint takes effect at once (no link latency).
+The vehicle's MPC_THR_HOVER is the nominal airframe's hover throttle, as the virtual
+Pixhawk reports it (so a heavier plant costs the daemon a thrust error, as over MAVLink).
 
 The plant steps at ``plant_dt_s`` (1 ms); the controller runs every
 ``round(1 / (control_rate_hz * plant_dt_s))`` plant steps (the control period is rounded to
@@ -30,15 +47,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopilot.config import QuadConfig
-from autopilot.control.allocation import Allocator
+from autopilot.control.allocation import MOTOR_ORDER_GEOMETRY, MOTOR_ORDERS, Allocator
 from autopilot.control.base import Cascade
 from autopilot.control.registry import make_controller
 from autopilot.frames import quat_rotate_inverse
 from autopilot.metrics import FlightMetrics, flight_metrics
 from autopilot.mission.reference import MissionReference
-from autopilot.types import RotorCommand
+from autopilot.types import ActuatorControls, ControlOutput, RotorCommand, TorqueCommand
 from sitl_plant import dynamics
 from sitl_plant.scenario import Scenario, build_environment, build_plant_params
+
+#: The two closed loops (see the module docstring).
+LOOPS = ("own", "px4")
 
 #: Position error [m] beyond which a run is declared diverged.
 DIVERGED_ERROR_M = 50.0
@@ -128,6 +148,8 @@ class SimResult:
         The logged signals.
     metrics : FlightMetrics | None
         None if the log ends before the onset.
+    loop : "own" | "px4"
+        Which closed loop flew (see the module docstring).
     """
 
     scenario: str
@@ -139,6 +161,7 @@ class SimResult:
     hold_enu_m: tuple[float, float, float]
     log: SimLog
     metrics: FlightMetrics | None
+    loop: str = "own"
 
 
 def simulate(
@@ -147,6 +170,7 @@ def simulate(
     controller: str | Cascade | None = None,
     *,
     log_every: int = 1,
+    loop: str = "own",
 ) -> SimResult:
     """Fly ``scenario`` with ``controller`` (name, instance, or the scenario's default).
 
@@ -160,7 +184,16 @@ def simulate(
         Registered name, a ready controller, or None for ``scenario.controller``.
     log_every : int
         Log every n-th control step (1 = all).
+    loop : "own" | "px4"
+        The controller's own attitude loop and allocation (thesis), or the product loop:
+        its position loop through SET_ATTITUDE_TARGET into the PX4 v1.14 inner loop.
+        A controller given by name is then built as the daemon builds it
+        (:func:`autopilot.daemon.offboard_quad_config`).
     """
+    if loop not in LOOPS:
+        raise ValueError(f"unknown loop {loop!r} (allowed: {', '.join(LOOPS)})")
+    if loop == "px4":
+        return _simulate_px4(scenario, config, controller, log_every)
     # ---------------------------------------------------------------- set-up
     ctrl = (
         make_controller(controller or scenario.controller, config)
@@ -219,8 +252,11 @@ def simulate(
                 break
         state = plant_step(params, state, rotor, dt, disturbance_at(t))
     sim_time = k_end * dt
+    return _result(scenario, ctrl.name, status, message, sim_time, lead, hold, t_metrics_end, log)
 
-    # ---------------------------------------------------------------- results
+
+def _result(scenario, name, status, message, sim_time, lead, hold, t_metrics_end, log, loop="own"):
+    """Metrics over the step/path item and the :class:`SimResult`."""
     log = log.to_log()
     metrics = None
     if len(log.t_s) and log.t_s[-1] >= lead:
@@ -236,7 +272,113 @@ def simulate(
             scenario.band_m,
         )
     return SimResult(
-        scenario.name, ctrl.name, status, message, sim_time, lead, hold.pos_enu_m, log, metrics
+        scenario.name, name, status, message, sim_time, lead, hold.pos_enu_m, log, metrics, loop
+    )
+
+
+def _simulate_px4(
+    scenario: Scenario, config: QuadConfig, controller: str | Cascade | None, log_every: int
+) -> SimResult:
+    """The product loop (see the module docstring)."""
+    from autopilot.daemon import offboard_quad_config
+    from autopilot.link import codec as C
+    from autopilot.thrust import make_thrust_map
+    from sitl_plant.hil.codec import rotor_command
+    from sitl_plant.vehicle.attitude import Px4InnerLoopControl
+    from sitl_plant.vehicle.offboard import parse_set_attitude_target
+
+    # ---------------------------------------------------------------- set-up
+    if isinstance(controller, Cascade):
+        ctrl = controller
+    else:
+        ctrl = make_controller(controller or scenario.controller, offboard_quad_config(config))
+    ctrl.reset()
+    position = ctrl.position
+    af = config.airframe
+    params = build_plant_params(scenario, config)
+    environment = build_environment(scenario)
+    mixer = Allocator(af)  # only to log the torques the rotor commands produce
+    # the daemon's conversion (autopilot.daemon.Daemon): thrust map from the vehicle's
+    # MPC_THR_HOVER (the virtual Pixhawk reports the nominal hover throttle), limits
+    thrust = make_thrust_map(af, af.hover_throttle, "MPC_THR_HOVER")
+    limits = C.SetpointLimits(
+        tilt_max_rad=math.radians(config.limits.tilt_max_deg),
+        thrust_min_n=config.limits.thrust_min_frac * af.max_thrust_n,
+        thrust_max_n=config.limits.thrust_max_frac * af.max_thrust_n,
+    )
+    order = MOTOR_ORDERS[next(k for k, g in MOTOR_ORDER_GEOMETRY.items() if g == af.geometry)]
+    inner = Px4InnerLoopControl(config, order, sample_hz=scenario.inner_rate_hz)
+    mission_ref = MissionReference(scenario.mission)
+    hold = mission_ref.pre_step_hold
+    if hold is None:
+        raise ValueError(f"scenario {scenario.name!r}: the mission has no step or path onset")
+    lead = min(scenario.lead_s, hold.t_onset_s - hold.t_start_s)
+    t_mission0 = hold.t_onset_s - lead
+    t_metrics_end = _onset_item_end(mission_ref, hold.t_onset_s) - t_mission0
+    dt = scenario.plant_dt_s
+    ratio_pos = max(1, round(1.0 / (scenario.offboard_rate_hz * dt)))
+    ratio_inner = max(1, round(1.0 / (scenario.inner_rate_hz * dt)))
+    n_steps = round(scenario.duration_s / dt)
+    state = dynamics.initial_state(hold.pos_enu_m, hold.yaw_rad, hover=True, params=params)
+    sample = mission_ref.sample
+    plant_step = dynamics.step
+    disturbance_at = environment.disturbance_at
+    to_vehicle_state = dynamics.to_vehicle_state
+    motor = af.motor
+    isfinite = math.isfinite
+    log = _LogBuffers(n_steps // (ratio_pos * log_every) + 1)
+    target = None
+    rotor: RotorCommand | None = None
+    k_end = n_steps
+    status, message = "ok", f"ran {scenario.duration_s:g} s"
+    cmd = None
+    internals: dict[str, float] = {}
+
+    # ---------------------------------------------------------------- the loop
+    for k in range(n_steps):
+        t = k * dt
+        pos_step = k % ratio_pos == 0
+        if pos_step:  # the daemon: state -> position loop -> SET_ATTITUDE_TARGET
+            vs = to_vehicle_state(state)  # ideal sensors: the true state
+            ref = sample(t_mission0 + t)
+            cmd = position.update(t, vs, ref)
+            if not cmd.valid:
+                status, message = "invalid_command", f"controller output invalid at t={t:.3f} s"
+                k_end = k
+                break
+            t_ms = int(round(t * 1000.0))
+            sp, _events = C.setpoint_from_command(
+                cmd, thrust.thrust_norm, limits, t_ms, vs.euler_rad[2], thrust.hover_thrust_norm
+            )
+            prev = target.thrust_norm if target is not None else 0.0
+            osp, _reason = parse_set_attitude_target(  # the vehicle receives it
+                t, t_ms, sp.type_mask, sp.q_frd_to_ned, sp.body_rate_frd_rad_s, sp.thrust_norm, prev
+            )
+            if osp is not None:
+                target = osp.target
+            internals = position.internals()
+        if k % ratio_inner == 0 and target is not None:  # the vehicle: PX4 inner loop
+            vsi = vs if pos_step else to_vehicle_state(state)
+            motors = inner.motor_outputs(t, vsi, target)
+            rotor = rotor_command(ActuatorControls(t, motors, True), order, motor)
+        if pos_step:
+            if (k // ratio_pos) % log_every == 0:
+                u1, tau = mixer.forward(rotor.omega_rpm)
+                out = ControlOutput(cmd, TorqueCommand(u1, tau), internals)
+                log.add(t, vs, ref, out, rotor, state.omega_rpm)
+            px, py, pz = vs.pos_enu_m
+            rx, ry, rz = ref.pos_enu_m
+            err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
+            qw, qx, qy, qz = vs.q_flu_to_enu
+            if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+                status = "diverged"
+                message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                k_end = k
+                break
+        state = plant_step(params, state, rotor, dt, disturbance_at(t))
+    sim_time = k_end * dt
+    return _result(
+        scenario, ctrl.name, status, message, sim_time, lead, hold, t_metrics_end, log, "px4"
     )
 
 

@@ -1,37 +1,62 @@
-"""The virtual Pixhawk's inner loops: attitude target -> collective thrust + body torques (pure).
+"""The virtual Pixhawk's inner loops: attitude target -> motor commands (pure).
 
-Two selectable implementations, both ``update(t_s, state, AttitudeTarget) -> TorqueCommand``:
+Two selectable loops, both with ``motor_outputs(t_s, state, target, params, landed) ->
+motor commands [0, 1] in HIL output order`` (what HIL_ACTUATOR_CONTROLS carries):
 
-* :class:`Px4AttitudeControl` (default): PX4's ``AttitudeControl`` -- a quaternion
-  P controller on the reduced (tilt-first) attitude error with a yaw weight, yaw-rate
-  feed-forward, body-rate limits -- followed by a PID rate loop (PX4's
-  ``RateControl``). PX4 outputs normalised torques; ours are physical, so the rate gains
-  are angular accelerations per rate error and the output is ``tau = J (K_p e + K_i
-  \\int e - K_d d\\omega/dt)`` [N m]. Gains suit the thesis airframe, whose motor lag
-  (T_m = 0.076 s) is far slower than a PX4 ESC (see docs/virtual-pixhawk.md).
-* :class:`SmcAttitudeLoop`: the thesis's attitude SMC (eq. 3.10-3.12, engineer B's
-  :class:`autopilot.control.smc.SmcAttitudeController`) fed with the Euler angles of the
-  target quaternion (eq. 2.9); body-rate targets are not supported by the SMC and fall
-  back to the PX4 rate loop.
+* :class:`Px4InnerLoopControl` (``"px4"``, default): PX4 v1.14's mc_att_control +
+  mc_rate_control + control allocator, modelled in :mod:`sitl_plant.px4_model`, with
+  PX4's parameters (MC_*, MC_AIRMODE, THR_MDL_FAC, IMU_*GYRO_CUTOFF) read from the
+  vehicle's parameter store and PX4's defaults for any it lacks. The normalised thrust
+  of SET_ATTITUDE_TARGET goes through PX4's allocation and thrust curve to the motors,
+  exactly as on PX4: the vehicle knows nothing of the plant's motor model. The rotor
+  geometry is the airframe's (``CA_ROTOR*`` from geometry and arm length, in output
+  order), or ``CA_ROTOR*`` parameters when the store has them.
+* :class:`SmcAttitudeLoop` (``"smc"``): the thesis's attitude SMC (eq. 3.10-3.12) fed
+  with the Euler angles of the target quaternion (eq. 2.9), allocated by the thesis mixer
+  (:class:`autopilot.control.allocation.Allocator`) and converted to throttle with the
+  airframe's motor model. Not PX4; kept for the thesis comparison. Body-rate targets
+  fall back to :class:`Px4AttitudeControl`, a PX4-structured loop in physical torques.
 
-Thrust: a normalised collective thrust u (PX4's ``thrust``, motor-throttle units) is
-converted to newtons by the motor curve of the airframe (:mod:`autopilot.thrust`), so
-``u = Airframe.hover_throttle`` carries the weight exactly.
-
-Frames: thesis ENU/FLU throughout (the MAVLink quaternion was converted by
-:mod:`sitl_plant.vehicle.offboard`). No clock: time is ``t_s`` [s].
+Frames: the targets and state are in thesis ENU/FLU (converted by
+:mod:`sitl_plant.vehicle.offboard`); the PX4 model runs in NED/FRD, converted here by
+:mod:`autopilot.frames` only. No clock: time is ``t_s`` [s].
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from autopilot.config import QuadConfig
-from autopilot.frames import euler_zyx_from_quat, quat_conj, quat_mul, quat_rotate_inverse
+from autopilot.control.allocation import (
+    MOTOR_ORDER_GEOMETRY,
+    MOTOR_ORDERS,
+    Allocator,
+    rotor_throttle,
+    to_output_order,
+)
+from autopilot.frames import (
+    euler_zyx_from_quat,
+    flu_to_frd,
+    frd_to_flu,
+    q_flu_enu_to_frd_ned,
+    quat_conj,
+    quat_mul,
+    quat_rotate_inverse,
+)
 from autopilot.thrust import make_thrust_map
 from autopilot.types import AttitudeCommand, Quat, TorqueCommand, Vec3, VehicleState
+from sitl_plant.px4_model import (
+    InnerLoopParams,
+    InnerLoopSetpoint,
+    Px4InnerLoop,
+    rotors_for_airframe,
+)
 from sitl_plant.vehicle.offboard import AttitudeTarget
+
+#: PX4 SITL's control rate on our HIL link: one cycle per HIL_SENSOR (250 Hz).
+DEFAULT_SAMPLE_HZ = 250.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,7 +145,11 @@ def attitude_rate_setpoint(q: Quat, q_sp: Quat, att_p: Vec3, yaw_rate_ff: float)
 
 
 class Px4AttitudeControl:
-    """PX4-like attitude P + rate PID; see the module docstring.
+    """PX4-structured attitude P + rate PID in *physical* torques (the SMC loop's
+    body-rate fallback; the PX4 model proper is :class:`Px4InnerLoopControl`).
+
+    PX4 outputs normalised torques; these are angular accelerations per rate error times
+    the nominal inertia, ``tau = J (K_p e + K_i \\int e - K_d d\\omega/dt)`` [N m].
 
     Parameters
     ----------
@@ -178,19 +207,135 @@ class Px4AttitudeControl:
         return cmd
 
 
+def _default_order(quad: QuadConfig) -> tuple[int, int, int, int]:
+    geometry = quad.airframe.geometry
+    name = next(k for k, g in MOTOR_ORDER_GEOMETRY.items() if g == geometry)
+    return MOTOR_ORDERS[name]
+
+
+class Px4InnerLoopControl:
+    """PX4 v1.14's inner loop (:class:`sitl_plant.px4_model.Px4InnerLoop`) for the vehicle.
+
+    Parameters
+    ----------
+    config : QuadConfig
+        The airframe: only its geometry and arm length (the default CA_ROTOR layout).
+    output_order : tuple[int, ...] | None
+        HIL output k drives thesis rotor ``output_order[k]``
+        (:data:`autopilot.control.allocation.MOTOR_ORDERS`); None = the geometry's default.
+    sample_hz : float
+        Control-cycle rate the gyro filters are designed for [Hz] (one cycle per
+        HIL_SENSOR: 250 Hz by default).
+    """
+
+    def __init__(
+        self,
+        config: QuadConfig,
+        output_order: tuple[int, ...] | None = None,
+        sample_hz: float = DEFAULT_SAMPLE_HZ,
+    ):
+        af = config.airframe
+        order = tuple(output_order) if output_order is not None else _default_order(config)
+        self.default_params = InnerLoopParams(
+            rotors=rotors_for_airframe(af.geometry, af.arm_length_m, order)
+        )
+        self.sample_hz = sample_hz
+        self.loop = Px4InnerLoop(self.default_params, sample_hz)
+        self._params_src: Mapping[str, float] | None = None
+        self.reset()
+
+    @property
+    def params(self) -> InnerLoopParams:
+        """The PX4 parameters in use."""
+        return self.loop.params
+
+    def reset(self) -> None:
+        """Zero the integrators and filters (PX4 resets them when disarmed)."""
+        self.loop.reset()
+        self._prev_t: float | None = None
+        self.rate_sp: Vec3 = (0.0, 0.0, 0.0)  # FLU, for ATTITUDE_TARGET telemetry
+        self.last = None
+
+    def set_params(self, params: Mapping[str, float]) -> None:
+        """Use the PX4 parameters in ``params`` (rebuilt only when the mapping changes).
+
+        Raises ValueError (naming the key) for a bad value; the previous loop is kept.
+        """
+        if params is self._params_src:
+            return
+        new = InnerLoopParams.from_px4(params, self.default_params)
+        self._params_src = params
+        if new != self.loop.params:
+            integ = list(self.loop.rate.integral)
+            self.loop = Px4InnerLoop(new, self.sample_hz)
+            self.loop.rate.integral = integ  # PX4 keeps its integrator across param changes
+
+    def motor_outputs(
+        self,
+        t_s: float,
+        state: VehicleState,
+        target: AttitudeTarget,
+        params: Mapping[str, float] | None = None,
+        landed: bool = False,
+    ) -> tuple[float, ...]:
+        """Motor commands [0, 1] (output order) for ``target`` at sim time ``t_s`` [s].
+
+        ``params``: the vehicle's PX4 parameters (MC_* ...); ``landed``: the land
+        detector's flag (freezes the rate integrator, as PX4's landed/maybe-landed).
+        """
+        if params is not None:
+            self.set_params(params)
+        if self._prev_t is None:
+            dt = 1.0 / self.sample_hz
+        else:
+            dt = _clamp(t_s - self._prev_t, 0.0, 0.05)
+        self._prev_t = t_s
+        q_sp = target.q_flu_to_enu
+        if q_sp is not None:
+            yaw_ff = flu_to_frd(target.rate_flu_rad_s)[2]
+            sp = InnerLoopSetpoint(
+                q_flu_enu_to_frd_ned(q_sp),
+                target.thrust_norm,
+                (0.0, 0.0, 0.0),
+                yaw_ff if yaw_ff != 0.0 else math.nan,
+            )
+        else:
+            sp = InnerLoopSetpoint(None, target.thrust_norm, flu_to_frd(target.rate_flu_rad_s))
+        out = self.loop.update(
+            dt,
+            q_flu_enu_to_frd_ned(state.q_flu_to_enu),
+            flu_to_frd(state.rate_flu_rad_s),
+            sp,
+            landed,
+        )
+        self.rate_sp = frd_to_flu(out.rate_sp_frd_rad_s)
+        self.last = out
+        return out.motors
+
+
 class SmcAttitudeLoop:
     """The thesis attitude SMC (eq. 3.10-3.12) behind the same interface.
 
     Attitude targets go to :class:`autopilot.control.smc.SmcAttitudeController` as Euler
-    angles (eq. 2.9); a body-rate target (no quaternion) uses the PX4 rate loop.
+    angles (eq. 2.9); a body-rate target (no quaternion) uses :class:`Px4AttitudeControl`.
+    Thrust and torques are allocated by the thesis mixer and turned into throttle by the
+    airframe's motor model (not what PX4 does: see :class:`Px4InnerLoopControl`).
     """
 
-    def __init__(self, config: QuadConfig):
+    def __init__(self, config: QuadConfig, output_order: tuple[int, ...] | None = None):
         from autopilot.control.smc import SmcAttitudeController
 
         self.smc = SmcAttitudeController(config)
         self.fallback = Px4AttitudeControl(config)
         self.thrust_map = self.fallback.thrust_map
+        self.allocator = Allocator(config.airframe)
+        self.motor = config.airframe.motor
+        self.order = tuple(output_order) if output_order is not None else _default_order(config)
+
+    @property
+    def rate_sp(self) -> Vec3:
+        """Body-rate setpoint of the fallback loop [rad/s] FLU."""
+        return self.fallback.rate_sp
 
     def reset(self) -> None:
         """Reset both loops."""
@@ -205,11 +350,25 @@ class SmcAttitudeLoop:
         thrust_n = self.thrust_map.thrust_n(target.thrust_norm)
         return self.smc.update(t_s, state, AttitudeCommand(thrust_n, euler))
 
+    def motor_outputs(
+        self,
+        t_s: float,
+        state: VehicleState,
+        target: AttitudeTarget,
+        params: Mapping[str, float] | None = None,
+        landed: bool = False,
+    ) -> tuple[float, ...]:
+        """Throttle [0, 1] per output (thesis mixer + the airframe's motor model)."""
+        rc = self.allocator.allocate(self.update(t_s, state, target))
+        return to_output_order(rotor_throttle(rc.omega_rpm, self.motor), self.order)  # type: ignore[arg-type]
 
-def make_attitude_loop(name: str, config: QuadConfig) -> Px4AttitudeControl | SmcAttitudeLoop:
-    """``"px4"`` (default) or ``"smc"``; ValueError otherwise."""
+
+def make_attitude_loop(
+    name: str, config: QuadConfig, output_order: tuple[int, ...] | None = None
+) -> Px4InnerLoopControl | SmcAttitudeLoop:
+    """``"px4"`` (default: the PX4 v1.14 model) or ``"smc"``; ValueError otherwise."""
     if name == "px4":
-        return Px4AttitudeControl(config)
+        return Px4InnerLoopControl(config, output_order)
     if name == "smc":
-        return SmcAttitudeLoop(config)
+        return SmcAttitudeLoop(config, output_order)
     raise ValueError(f"unknown attitude loop {name!r} (allowed: px4, smc)")

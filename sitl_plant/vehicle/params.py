@@ -92,7 +92,7 @@ def default_param_defs(hover_throttle: float, airframe_id: int = 4001) -> list[P
         ParamDef("RTL_CONE_ANG", 45, i, 0, 90, "[deg] RTL cone half-angle (0 = no cone)"),
         ParamDef("RTL_RETURN_ALT", 30.0, r, 0.0, 150.0, "[m] RTL return altitude"),
         ParamDef("SYS_AUTOSTART", airframe_id, i, 0, 9999999, "airframe id"),
-    ]
+    ] + inner_loop_param_defs()
 
 
 def float_to_wire(value: float, param_type: int) -> float:
@@ -225,3 +225,40 @@ def _clean_id(param_id: str | bytes) -> str:
     if isinstance(param_id, bytes):
         param_id = param_id.decode("ascii", "replace")
     return param_id.split("\x00", 1)[0].strip()
+
+
+def inner_loop_param_defs() -> list[ParamDef]:
+    """PX4 v1.14's inner-loop parameters (:mod:`sitl_plant.px4_model`), PX4 defaults.
+
+    The virtual Pixhawk's attitude, rate and allocation model reads these from the store
+    (so PARAM_SET retunes it as on PX4). The rotor geometry (CA_ROTOR*) is not a
+    parameter here: it comes from the airframe.
+    """
+    from sitl_plant.px4_model import InnerLoopParams
+
+    i, r = PARAM_TYPE_INT32, PARAM_TYPE_REAL32
+    d = InnerLoopParams().to_px4()
+    ranges = {
+        "MC_ROLL_P": (0.0, 12.0, "[1/s] roll attitude gain"),
+        "MC_PITCH_P": (0.0, 12.0, "[1/s] pitch attitude gain"),
+        "MC_YAW_P": (0.0, 5.0, "[1/s] yaw attitude gain"),
+        "MC_YAW_WEIGHT": (0.0, 1.0, "[-] yaw weight of the attitude control"),
+        "MC_ROLLRATE_MAX": (0.0, 1800.0, "[deg/s] max roll rate"),
+        "MC_PITCHRATE_MAX": (0.0, 1800.0, "[deg/s] max pitch rate"),
+        "MC_YAWRATE_MAX": (0.0, 1800.0, "[deg/s] max yaw rate"),
+        "MC_RR_INT_LIM": (0.0, 1.0, "roll-rate integrator limit"),
+        "MC_PR_INT_LIM": (0.0, 1.0, "pitch-rate integrator limit"),
+        "MC_YR_INT_LIM": (0.0, 1.0, "yaw-rate integrator limit"),
+        "THR_MDL_FAC": (0.0, 1.0, "[-] thrust model factor"),
+        "IMU_GYRO_CUTOFF": (0.0, 1000.0, "[Hz] gyro low-pass cutoff (0 = off)"),
+        "IMU_DGYRO_CUTOFF": (0.0, 1000.0, "[Hz] D-term low-pass cutoff (0 = off)"),
+    }
+    defs = [ParamDef("MC_AIRMODE", d["MC_AIRMODE"], i, 0, 2, "airmode (0 off, 1 RP, 2 RPY)")]
+    for axis in ("ROLL", "PITCH", "YAW"):
+        for term, lo, hi in (("P", 0.0, 1.0), ("I", 0.0, 2.0), ("D", 0.0, 0.1),
+                             ("FF", 0.0, 1.0), ("K", 0.01, 5.0)):  # fmt: skip
+            name = f"MC_{axis}RATE_{term}"
+            defs.append(ParamDef(name, d[name], r, lo, hi, f"{axis.lower()}-rate {term}"))
+    for name, (lo, hi, text) in ranges.items():
+        defs.append(ParamDef(name, d[name], r, lo, hi, text))
+    return defs

@@ -6,7 +6,7 @@ once per HIL_SENSOR (id 0), whose ``time_usec`` is the only clock::
     HIL_SENSOR -> estimator (or HIL_STATE_QUATERNION with --ground-truth)
                -> land detector -> commander (arming, modes, offboard-loss failsafe)
                -> setpoint: OFFBOARD stream | navigator + position control | idle
-               -> attitude loop (PX4-like or thesis SMC) -> allocation -> throttle
+               -> inner loop (PX4 v1.14 model, or thesis SMC) -> motor commands
                -> HIL_ACTUATOR_CONTROLS (same time_usec)   + telemetry due in sim time
 
 Offboard/GCS links (:meth:`VirtualPixhawk.handle_link`) carry commands, SET_ATTITUDE_TARGET,
@@ -34,7 +34,7 @@ from struct import error as struct_error
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.config import QuadConfig, load_quad_config
-from autopilot.control.allocation import Allocator, motor_order, rotor_throttle, to_output_order
+from autopilot.control.allocation import motor_order
 from autopilot.frames import (
     enu_to_ned,
     euler_zyx_from_quat,
@@ -239,9 +239,8 @@ class VirtualPixhawk:
         self.offboard = OffboardMonitor()
         self.navigator = Navigator()
         self.position = PositionControl()
-        self.attitude = make_attitude_loop(cfg.attitude_loop, quad)
-        self.allocator = Allocator(af)
         self._order = motor_order(cfg.motor_order, af.geometry)
+        self.attitude = make_attitude_loop(cfg.attitude_loop, quad, self._order)
         self.mission = MissionServer(cfg.system_id, cfg.component_id)
         self._mission_gen = -1
         self.battery = BatteryModel()
@@ -510,11 +509,7 @@ class VirtualPixhawk:
         # inner loop, allocation, motor outputs (nothing reaches the motors disarmed)
         controls = (0.0, 0.0, 0.0, 0.0)
         if cmdr.armed and self.target is not None:
-            torque = self.attitude.update(t, st, self.target)
-            rc = self.allocator.allocate(torque)
-            thr = to_output_order(
-                rotor_throttle(rc.omega_rpm, self.quad.airframe.motor), self._order
-            )
+            thr = self.attitude.motor_outputs(t, st, self.target, p, self.land.landed)
             if all(math.isfinite(u) and 0.0 <= u <= 1.0 for u in thr):
                 controls = thr
             else:
