@@ -2,6 +2,10 @@
 
     sitl-plant compare step          # thesis SMC, SMC-NN, PID (+ se3, smc-nn-plus) + Table 4.3
     sitl-plant compare step-gust --json
+    sitl-plant compare step --loop both  # each controller in both loops, side by side
+
+``--loop own`` (default) and ``--loop px4`` as for ``sim``; ``--loop both`` runs every
+controller in the thesis loop and in the product loop (columns ``NAME`` and ``NAME/px4``).
 
 Controllers whose module does not import (not written yet) are skipped with a note on
 stderr. ``--set`` works as for ``sim``. Exit status: 0 all runs ok, 1 some run diverged,
@@ -37,7 +41,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="run every registered controller on one scenario and print one table",
         description="Run every registered controller on one scenario and print one table.",
     )
-    add_common_arguments(p)
+    add_common_arguments(p, loops=("own", "px4", "both"))
     p.set_defaults(func=main)
 
 
@@ -49,9 +53,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"sitl-plant compare: {exc}", file=sys.stderr)
         return 2
     results = {}
-    for name in controller_names():
+    loops = ("own", "px4") if args.loop == "both" else (args.loop,)
+    for name, loop in [(n, lp) for n in controller_names() for lp in loops]:
+        key = name if loop == "own" else f"{name}/{loop}"
         try:
-            results[name] = run_timed(scenario, config, name)
+            results[key] = run_timed(scenario, config, name, loop)
         except ImportError as exc:
             print(f"sitl-plant compare: skipping {name!r}: {exc}", file=sys.stderr)
         except ValueError as exc:  # the scenario cannot be flown (no onset, no home, ...)
@@ -83,7 +89,7 @@ def main(args: argparse.Namespace) -> int:
         header = ["metric", *results]
         columns = [dict(metric_rows(r)) for r, _ in results.values()]
         thesis = {}
-        if scenario.name in THESIS_SCENARIOS:
+        if scenario.name in THESIS_SCENARIOS and args.loop != "px4":
             thesis = {f"thesis {k.upper()}": thesis_rows(k) for k in TABLE_4_3}
             header += list(thesis)
         labels = [label for label, _ in metric_rows(next(iter(results.values()))[0])]

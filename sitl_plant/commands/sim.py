@@ -1,6 +1,7 @@
 """``sitl-plant sim SCENARIO``: fly one scenario in process and print its metrics.
 
     sitl-plant sim step                       # SMC-NN on the thesis step, beside Table 4.3
+    sitl-plant sim step --loop px4            # the product loop: PX4 v1.14 inner loop
     sitl-plant sim step --controller smc --set smc.x.alpha=0.3
     sitl-plant sim step-wind --json           # exactly one JSON object on stdout
     sitl-plant sim track --plot out/          # PNGs of Figs 4.2-4.16
@@ -14,6 +15,11 @@
 (``null`` for a reach never held, an axis without a step, or a non-finite number;
 ``status`` is ``ok``, ``diverged`` or ``invalid_command``; definitions in
 :mod:`autopilot.metrics`).
+
+``--loop own`` (default, the thesis reproduction) flies the controller's own attitude loop
+and allocation; ``--loop px4`` the product loop: the position loop's SET_ATTITUDE_TARGET
+(the daemon's conversion) into the PX4 v1.14 inner-loop model the virtual Pixhawk runs
+(see :mod:`sitl_plant.simulate`). The JSON object then also has ``"loop"``.
 
 ``--set key.path=value`` overrides the quad config (``config/quad_thesis.yaml``); a key
 starting with ``scenario.`` overrides the scenario file instead
@@ -39,7 +45,7 @@ from autopilot.mission.schema import gain_overrides
 from autopilot.thesis import TABLE_4_3
 from autopilot.yamlio import ConfigError
 from sitl_plant.scenario import Scenario, load_scenario
-from sitl_plant.simulate import SimResult, simulate
+from sitl_plant.simulate import LOOPS, SimResult, simulate
 
 #: Scenarios for which Table 4.3 applies.
 THESIS_SCENARIOS = ("step",)
@@ -62,8 +68,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def add_common_arguments(p: argparse.ArgumentParser) -> None:
-    """SCENARIO, --set, --config, --plot, --json (shared with ``compare``)."""
+def add_common_arguments(p: argparse.ArgumentParser, loops: tuple[str, ...] = LOOPS) -> None:
+    """SCENARIO, --set, --config, --plot, --json, --loop (shared with ``compare``)."""
     p.add_argument("scenario", help="a name in config/scenarios/ (e.g. step) or a YAML path")
     p.add_argument(
         "--set",
@@ -76,6 +82,13 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="quad config YAML (default: quad_thesis)")
     p.add_argument("--plot", metavar="DIR", default=None, help="write PNG figures to DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object only")
+    p.add_argument(
+        "--loop",
+        choices=loops,
+        default="own",
+        help="own: the controller's attitude loop (thesis, default); px4: position loop -> "
+        "SET_ATTITUDE_TARGET -> PX4 v1.14 inner-loop model (the product loop)",
+    )
 
 
 def load_inputs(args: argparse.Namespace) -> tuple[QuadConfig, Scenario]:
@@ -89,12 +102,23 @@ def load_inputs(args: argparse.Namespace) -> tuple[QuadConfig, Scenario]:
 
 
 def run_timed(
-    scenario: Scenario, config: QuadConfig, controller: str | Cascade
+    scenario: Scenario, config: QuadConfig, controller: str | Cascade, loop: str = "own"
 ) -> tuple[SimResult, float]:
-    """:func:`simulate` plus its wall time [s] (the runner owns the clock)."""
-    ctrl = controller if isinstance(controller, Cascade) else make_controller(controller, config)
+    """:func:`simulate` plus its wall time [s] (the runner owns the clock).
+
+    With ``loop="px4"`` a controller given by name is built by :func:`simulate` (as the
+    daemon builds it); the build is not timed in either loop.
+    """
+    if isinstance(controller, Cascade):
+        ctrl: str | Cascade = controller
+    elif loop == "own":
+        ctrl = make_controller(controller, config)
+    else:
+        from autopilot.daemon import offboard_quad_config
+
+        ctrl = make_controller(controller, offboard_quad_config(config))
     t0 = time.perf_counter()
-    result = simulate(scenario, config, ctrl)
+    result = simulate(scenario, config, ctrl, loop=loop)
     return result, time.perf_counter() - t0
 
 
@@ -117,6 +141,7 @@ def result_json(result: SimResult, wall_time_s: float) -> dict[str, Any]:
     return {
         "scenario": result.scenario,
         "controller": result.controller,
+        "loop": result.loop,
         "status": result.status,
         "sim_time_s": result.sim_time_s,
         "wall_time_s": wall_time_s,
@@ -181,8 +206,9 @@ def format_table(header: list[str], rows: list[list[str]]) -> str:
 def summary_line(result: SimResult, wall_time_s: float) -> str:
     """One line: status, simulated and wall time, real-time factor."""
     rtf = result.sim_time_s / wall_time_s if wall_time_s > 0 else math.inf
+    loop = "" if result.loop == "own" else f" [loop {result.loop}]"
     return (
-        f"{result.scenario} / {result.controller}: {result.status} ({result.message}); "
+        f"{result.scenario} / {result.controller}{loop}: {result.status} ({result.message}); "
         f"{result.sim_time_s:g} s simulated in {wall_time_s:.2f} s ({rtf:.0f}x real time)"
     )
 
@@ -227,13 +253,19 @@ def main(args: argparse.Namespace) -> int:
         print(f"sitl-plant sim: {exc}", file=sys.stderr)
         return 2
     controller = args.controller or scenario.controller
+    loop = getattr(args, "loop", "own")
     try:
-        ctrl = make_controller(controller, config)
+        if loop == "own":
+            ctrl = make_controller(controller, config)
+        else:
+            from autopilot.daemon import offboard_quad_config
+
+            ctrl = make_controller(controller, offboard_quad_config(config))
     except (ImportError, ValueError) as exc:
         print(f"sitl-plant sim: cannot run controller {controller!r}: {exc}", file=sys.stderr)
         return 2
     try:
-        result, wall = run_timed(scenario, config, ctrl)
+        result, wall = run_timed(scenario, config, ctrl, loop)
     except ValueError as exc:  # e.g. a mission without a step/path onset, or without home
         print(f"sitl-plant sim: cannot fly scenario {scenario.name!r}: {exc}", file=sys.stderr)
         return 2
@@ -244,7 +276,9 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(result_json(result, wall)))
     else:
         print(summary_line(result, wall))
-        thesis = thesis_rows(controller) if scenario.name in THESIS_SCENARIOS else {}
+        thesis = (
+            thesis_rows(controller) if scenario.name in THESIS_SCENARIOS and loop == "own" else {}
+        )
         header = ["metric", "ours"]
         if thesis:
             header.append(f"Table 4.3 ({controller.upper()})")
