@@ -41,7 +41,7 @@ from autopilot.link import offboard as O
 from autopilot.link.telemetry import FrameTrigger, TelemetryGates, TelemetryState
 from autopilot.mission import Mission, MissionReference
 from autopilot.mission.schema import Land, Rtl
-from autopilot.thrust import ThrustMap, make_thrust_map
+from autopilot.thrust import AdaptiveThrustMap, make_adaptive_thrust_map
 from autopilot.types import AttitudeCommand, Reference, VehicleState
 
 LAND_BELOW_M = 0.5
@@ -207,7 +207,9 @@ class Daemon:
         self.t_end_s, self.sm.end_mode = mission_end(self.ref, mission)
         self.tel = TelemetryState(cfg.gates)
         self.trigger = FrameTrigger()
-        self.thrust: ThrustMap = make_thrust_map(quad.airframe, cfg.hover_thrust_norm)
+        self.thrust: AdaptiveThrustMap = make_adaptive_thrust_map(
+            quad.airframe, cfg.hover_thrust_norm
+        )
         af = quad.airframe
         self.limits = C.SetpointLimits(
             tilt_max_rad=math.radians(quad.limits.tilt_max_deg),
@@ -387,7 +389,9 @@ class Daemon:
         ):
             if self.sm.phase in (O.Phase.CONNECT, O.Phase.HANDSHAKE):
                 try:
-                    self.thrust = make_thrust_map(self.quad.airframe, p.value, "MPC_THR_HOVER")
+                    self.thrust = make_adaptive_thrust_map(
+                        self.quad.airframe, p.value, "MPC_THR_HOVER"
+                    )
                 except ValueError as exc:
                     self._event(f"ignoring MPC_THR_HOVER: {exc}")
                     return
@@ -455,6 +459,14 @@ class Daemon:
             state.euler_rad[2],
             self.thrust.hover_thrust_norm,
             self.cfg.body_rate_feedforward,
+        )
+        phi, theta = state.euler_rad[0], state.euler_rad[1]
+        self.thrust.observe(  # in-flight hover-thrust estimate (autopilot/control/hover_thrust.py)
+            state.t_s,
+            state.vel_enu_m_s[2],
+            math.cos(phi) * math.cos(theta),
+            sp.thrust_norm,
+            state.pos_enu_m[2] - self.anchor_enu[2] > 0.3,
         )
         if events:
             self.interventions += 1

@@ -195,3 +195,118 @@ def flight_metrics(
     }
     max_tilt = float(np.degrees(np.max(np.abs(euler_rad[:, :2])))) if len(euler_rad) else 0.0
     return FlightMetrics(axes, max_tilt, chat)
+
+
+# ---------------------------------------------------------------------------- product loop
+@dataclass(frozen=True, slots=True)
+class StepAxis:
+    """Step figures of one axis against fixed hold and target positions (product loop).
+
+    Attributes
+    ----------
+    overshoot_pct : float | None
+        Largest excursion past the target in the direction of the step d = target - hold,
+        as a percentage of |d| [%]; None if |d| < ``band_m`` (no step on that axis).
+    settle_s : float | None
+        Time [s] from the onset to the last entry into |target - pos| <= ``band_m`` that
+        holds to the end of the window; 0.0 if it holds from the onset; None if the last
+        sample is outside the band.
+    hold_rms_m : float | None
+        RMS of (pos - hold) [m] over the ``hold_window_s`` before the onset; None if the
+        log has no sample there.
+    sse_m : float
+        Mean |target - pos| [m] over the last ``sse_window_s`` of the window.
+    """
+
+    overshoot_pct: float | None
+    settle_s: float | None
+    hold_rms_m: float | None
+    sse_m: float
+
+    def as_dict(self) -> dict[str, float | None]:
+        """JSON-ready mapping."""
+        return {
+            "overshoot_pct": self.overshoot_pct,
+            "settle_s": self.settle_s,
+            "hold_rms_m": self.hold_rms_m,
+            "sse_m": self.sse_m,
+        }
+
+
+def step_hold_metrics(
+    t_s: np.ndarray,
+    pos_enu_m: np.ndarray,
+    t_onset_s: float,
+    hold_enu_m: tuple[float, float, float],
+    target_enu_m: tuple[float, float, float],
+    t_end_s: float | None = None,
+    band_m: float = 0.10,
+    hold_window_s: float = 8.0,
+    sse_window_s: float = 1.0,
+    euler_rad: np.ndarray | None = None,
+) -> dict[str, object]:
+    """The product-loop step figures of issue 10, one function for every flight log.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (N,)
+        Sample times [s], increasing, any clock (the onset and end are in the same one).
+    pos_enu_m : ndarray, shape (N, 3)
+        Position [m], ENU, in the frame of ``hold_enu_m`` and ``target_enu_m``.
+    t_onset_s : float
+        Step onset [s].
+    hold_enu_m, target_enu_m : 3 floats
+        Position held before the step and the step's target [m], ENU.
+    t_end_s : float | None
+        End of the evaluation window [s] (default: the last sample).
+    band_m : float
+        Settling band [m] (0.10 m in issue 10).
+    hold_window_s : float
+        Length [s] of the hold window just before the onset.
+    euler_rad : ndarray, shape (N, 3) | None
+        (phi, theta, psi) [rad] at ``t_s``; gives ``max_tilt_deg`` (the angle between body
+        z and the vertical, :func:`tilt_deg`) over [onset - hold_window_s, t_end_s].
+
+    Returns
+    -------
+    dict with ``axes`` ({"x", "y", "z"} -> :class:`StepAxis`) and ``max_tilt_deg``
+    (None without ``euler_rad``).
+    """
+    t = np.asarray(t_s, dtype=float)
+    p = np.asarray(pos_enu_m, dtype=float)
+    if t.ndim != 1 or p.shape != (t.size, 3):
+        raise ValueError(f"expected t (N,) and pos (N, 3), got {t.shape} and {p.shape}")
+    t_end = float(t[-1]) if t_end_s is None else float(t_end_s)
+    win = (t >= t_onset_s) & (t <= t_end)
+    if not np.any(win):
+        raise ValueError("the log holds nothing between the onset and the end")
+    hold_win = (t >= t_onset_s - hold_window_s) & (t < t_onset_s)
+    tw = t[win]
+    axes: dict[str, StepAxis] = {}
+    for i, name in enumerate(AXES):
+        target = float(target_enu_m[i])
+        hold = float(hold_enu_m[i])
+        x = p[win, i]
+        err = target - x
+        settle = reach_time(tw, err, t_onset_s, band_m)
+        d = target - hold
+        if abs(d) < band_m:
+            overshoot = None
+        else:
+            past = (x - target) * math.copysign(1.0, d)
+            overshoot = max(0.0, float(np.max(past))) / abs(d) * 100.0
+        if np.any(hold_win):
+            h = p[hold_win, i] - hold
+            hold_rms = float(np.sqrt(np.mean(h * h)))
+        else:
+            hold_rms = None
+        last = tw >= tw[-1] - sse_window_s
+        sse = float(np.mean(np.abs(err[last])))
+        axes[name] = StepAxis(overshoot, settle, hold_rms, sse)
+    max_tilt = None
+    if euler_rad is not None:
+        e = np.asarray(euler_rad, dtype=float)
+        m = (t >= t_onset_s - hold_window_s) & (t <= t_end)
+        if np.any(m):
+            max_tilt = float(np.max(tilt_deg(e[m])))
+    return {"axes": axes, "max_tilt_deg": max_tilt}

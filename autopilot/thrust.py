@@ -113,3 +113,107 @@ def make_thrust_map(
         weight_n=airframe.weight_n,
         source=src,
     )
+
+
+#: Exponent n of the thrust curve the in-flight map assumes, thrust ~ u^n. PX4's normalised
+#: thrust is proportional to thrust (n = 1) when THR_MDL_FAC matches the motors: PX4's own
+#: position controller and hover-thrust estimator assume exactly that (PX4 v1.14
+#: mc_pos_control scales thrust linearly with the hover thrust).
+PX4_THRUST_EXPONENT = 1.0
+
+
+class AdaptiveThrustMap:
+    """Newton <-> normalised thrust for a PX4 vehicle, with the hover thrust learned in flight.
+
+    The daemon uses it exactly like a :class:`ThrustMap` (``thrust_norm``, ``thrust_n``,
+    ``hover_thrust_norm``, ``source``) and feeds it every setpoint it sends with
+    :meth:`observe`. The curve is PX4's convention, thrust = W (u / u_h)^n with n =
+    ``exponent`` (1: PX4's normalised thrust is proportional to thrust), so the only
+    airframe number it needs is the hover thrust u_h: the prior comes from MPC_THR_HOVER
+    (or ``--hover-thrust``, or the motor model), and a
+    :class:`~autopilot.control.hover_thrust.HoverThrustEstimator` (a scalar Kalman filter
+    on vertical acceleration vs thrust, as PX4's hover-thrust estimator) learns it in the
+    air. A wrong MPC_THR_HOVER (or a heavier vehicle) then costs no steady-state thrust
+    error once the estimate has converged (a few seconds in the air). W is the nominal
+    weight m g of the config: the controllers compute U1 with the same nominal mass, so
+    only the ratio U1 / W (the demanded specific thrust over g) matters.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        Nominal weight.
+    base : ThrustMap
+        The initial calibration (its hover thrust and source are the estimator's prior).
+    config : HoverThrustConfig | None
+        Estimator tuning.
+    exponent : float
+        n of the curve (> 0).
+    """
+
+    def __init__(self, airframe: Airframe, base: ThrustMap, config=None, exponent=None):
+        from autopilot.control.hover_thrust import HoverThrustEstimator
+
+        n = PX4_THRUST_EXPONENT if exponent is None else float(exponent)
+        if not (math.isfinite(n) and 0.2 <= n <= 3.0):
+            raise ValueError(f"thrust curve exponent {n!r} outside [0.2, 3]")
+        self.airframe = airframe
+        self.base = base
+        self.exponent = n
+        self.weight_n = airframe.weight_n
+        self.estimator = HoverThrustEstimator(base.hover_thrust_norm, self._shape, config)
+        self._h = base.hover_thrust_norm
+
+    def _shape(self, u: float) -> float:
+        return u**self.exponent if u > 0.0 else 0.0
+
+    @property
+    def hover_thrust_norm(self) -> float:
+        """Current hover throttle [0..1] (estimated)."""
+        return self._h
+
+    @property
+    def source(self) -> str:
+        """Where the prior came from, plus ``+estimate`` once the estimator updated."""
+        return self.base.source + ("+estimate" if self.estimator.updates else "")
+
+    @property
+    def max_thrust_n(self) -> float:
+        """Collective thrust [N] at normalised thrust 1."""
+        return self.thrust_n(1.0)
+
+    @property
+    def min_thrust_n(self) -> float:
+        """Collective thrust [N] at normalised thrust 0."""
+        return 0.0
+
+    def thrust_norm(self, thrust_n: float) -> float:
+        """Normalised thrust in [0, 1] for a collective thrust [N]; 0 for non-finite input."""
+        if not math.isfinite(thrust_n) or thrust_n <= 0.0:
+            return 0.0
+        u = self._h * (thrust_n / self.weight_n) ** (1.0 / self.exponent)
+        return min(1.0, max(0.0, u))
+
+    def thrust_n(self, thrust_norm: float) -> float:
+        """Collective thrust [N] of a normalised thrust (clamped to [0, 1])."""
+        u = 0.0 if not math.isfinite(thrust_norm) else min(1.0, max(0.0, thrust_norm))
+        return self.weight_n * (u / self._h) ** self.exponent
+
+    def observe(
+        self, t_s: float, vel_up_m_s: float, cos_tilt: float, thrust_norm: float, airborne: bool
+    ) -> None:
+        """Feed the estimator one sent setpoint and the state it answered (see its update)."""
+        if self.estimator.update(t_s, vel_up_m_s, cos_tilt, thrust_norm, airborne):
+            self._h = self.estimator.hover_thrust
+
+
+def make_adaptive_thrust_map(
+    airframe: Airframe,
+    hover_thrust_norm: float | None = None,
+    source: str | None = None,
+    config=None,
+    exponent: float | None = None,
+) -> AdaptiveThrustMap:
+    """The daemon's map: PX4's thrust curve, prior hover thrust as :func:`make_thrust_map`."""
+    return AdaptiveThrustMap(
+        airframe, make_thrust_map(airframe, hover_thrust_norm, source), config, exponent
+    )

@@ -58,26 +58,32 @@ pid:                                    # cascaded PID baseline, tuned by us (do
 
 extra_gains:                            # controllers beyond the thesis (docs/beyond-thesis.md)
   se3:                                  # Lee et al. 2010; gains / m and / J (natural units)
-    kp_xy: 8.0
-    kp_z: 6.5
-    kd_xy: 5.0
-    kd_z: 4.5
+    kp_xy: 2.0                          # product loop (PX4 owns the attitude): ~2 rad/s
+    kp_z: 4.0
+    kd_xy: 2.5
+    kd_z: 3.5
+    ki_xy: 0.5                          # integral of the position error (not in Lee et al.)
+    ki_z: 1.5
+    int_max_xy: 2.0
+    int_max_z: 3.0
     kr_rp: 400.0
     kr_yaw: 100.0
     kw_rp: 40.0
     kw_yaw: 20.0
-    tilt_max_deg: 30.0
+    tilt_max_deg: 30.0                  # a cone, and never beyond limits.tilt_max_deg - margin
+    tilt_margin_deg: 0.5
+    yaw_err_max_deg: 20.0               # yaw setpoint within 20 deg of the heading
   smc_nn_plus:                          # flags: 1 = on, 0 = off (the ablation switches them)
-    alpha_xy: 4.0
-    alpha_z: 5.0
-    beta_xy: 4.0
-    beta_z: 10.0
-    ki_xy: 4.0
-    ki_z: 4.0
+    alpha_xy: 1.0
+    alpha_z: 1.5
+    beta_xy: 1.5
+    beta_z: 2.5
+    ki_xy: 0.5
+    ki_z: 1.0
     int_max_xy: 3.0
     int_max_z: 4.0
-    ref_acc_xy: 2.2
-    ref_acc_z: 4.5
+    ref_acc_xy: 1.0
+    ref_acc_z: 2.5
     gamma_alpha_xy: 100.0
     gamma_alpha_z: 0.5
     gamma_beta_xy: 100.0
@@ -98,6 +104,10 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     int_band_m: 0.05                    # sigma pauses while |e| > 5 cm (a gust: no wind-up) ...
     int_hold_s: 1.5                     # ... for up to 1.5 s (a lasting wind is integrated)
     tilt_max_deg: 40.0                  # a cone: the true tilt, not |phi| and |theta| apart
+    tilt_margin_deg: 0.5                # cone <= limits.tilt_max_deg - margin: the link never clamps
+    predict_s: 0.15                     # state prediction horizon [s] (inner-loop lag + estimate delay)
+    yaw_err_max_deg: 20.0               # yaw setpoint within 20 deg of the heading (no ground wind-up)
+    vel_obs_omega: 3.0                  # velocity observer on the position estimate [rad/s] (0 = reported velocity)
     vert_acc_min_g: 0.5                 # o_z + g >= 0.5 g: no near-free-fall tilt swings
     use_integral: 1.0
     use_beta_nn: 1.0

@@ -97,7 +97,23 @@ class Se3Gains:
     kw_rp, kw_yaw : float
         Rate gain k_W / J [1/s].
     tilt_max_deg : float
-        Clamp on |phi_d| and |theta_d| [deg].
+        Tilt budget [deg]: the desired force is limited to a cone of this half-angle,
+        never wider than ``limits.tilt_max_deg`` - ``tilt_margin_deg`` (the setpoint limit
+        the offboard link clamps each angle to), so that the link never has to clamp.
+    tilt_margin_deg : float
+        Margin [deg] below ``limits.tilt_max_deg``.
+    ki_xy, ki_z : float
+        Integral gain k_i / m [1/s^3] on the position error (0 = Lee's law as published):
+        rejects a constant force and a wrong hover thrust (issue 10).
+    int_max_xy, int_max_z : float
+        Bound on |k_i int e| [m/s^2]; the integral stops while the force is limited.
+    yaw_err_max_deg : float
+        The yaw setpoint is kept within this of the measured heading [deg] (0 = off):
+        see :func:`limit_yaw`.
+    int_band_m : float
+        An axis integrates only while its |e| is within this band [m], or while its
+        velocity error is below 0.1 m/s (quasi-steady: a constant force): a step's
+        transient is left to the PD part (no overshoot from wind-up).
     """
 
     kp_xy: float = dataclasses.field(default=8.0, metadata=_POS)
@@ -109,6 +125,13 @@ class Se3Gains:
     kw_rp: float = dataclasses.field(default=40.0, metadata=_POS)
     kw_yaw: float = dataclasses.field(default=20.0, metadata=_POS)
     tilt_max_deg: float = dataclasses.field(default=30.0, metadata={"gt": 0.0, "lt": 80.0})
+    tilt_margin_deg: float = dataclasses.field(default=0.5, metadata={"ge": 0.0})
+    ki_xy: float = dataclasses.field(default=0.0, metadata={"ge": 0.0})
+    ki_z: float = dataclasses.field(default=0.0, metadata={"ge": 0.0})
+    int_max_xy: float = dataclasses.field(default=2.0, metadata=_POS)
+    int_max_z: float = dataclasses.field(default=3.0, metadata=_POS)
+    int_band_m: float = dataclasses.field(default=0.2, metadata=_POS)
+    yaw_err_max_deg: float = dataclasses.field(default=0.0, metadata={"ge": 0.0, "le": 180.0})
 
 
 _isfinite = math.isfinite
@@ -116,6 +139,23 @@ _isfinite = math.isfinite
 
 def _clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else (hi if x > hi else x)
+
+
+def limit_yaw(psi_d_rad: float, psi_rad: float, max_err_rad: float) -> float:
+    """psi_d moved to within ``max_err_rad`` of the heading ``psi_rad`` [rad] (0 = no limit).
+
+    A heading change is then followed at the speed the vehicle turns, and a vehicle that
+    cannot turn (on the ground, where PX4 winds up its yaw-rate integrator and its mixer
+    gives collective thrust away to an unreachable yaw torque) never sees a large yaw error.
+    """
+    if not max_err_rad > 0.0:
+        return psi_d_rad
+    err = math.remainder(psi_d_rad - psi_rad, math.tau)
+    if err > max_err_rad:
+        return psi_rad + max_err_rad
+    if err < -max_err_rad:
+        return psi_rad - max_err_rad
+    return psi_d_rad
 
 
 def desired_rotation(force_enu: Vec3, yaw_rad: float) -> tuple[Vec3, Vec3, Vec3] | None:
@@ -170,14 +210,30 @@ class Se3Position:
         self._kd = (gains.kd_xy, gains.kd_xy, gains.kd_z)
         self._kp_xy, self._kp_z = gains.kp_xy, gains.kp_z
         self._kd_xy, self._kd_z = gains.kd_xy, gains.kd_z
-        self._tilt = math.radians(min(gains.tilt_max_deg, 89.0))
+        tilt = min(gains.tilt_max_deg, config.limits.tilt_max_deg - gains.tilt_margin_deg, 89.0)
+        if not tilt > 0.0:
+            raise ValueError("extra_gains.se3.tilt_margin_deg leaves no tilt")
+        self._tilt = math.radians(tilt)
+        self._tan_tilt = math.tan(self._tilt)
         self._f_min = config.limits.thrust_min_frac * af.max_thrust_n
         self._f_max = config.limits.thrust_max_frac * af.max_thrust_n
-        self._last: dict[str, float] = {}
+        self._ki = (gains.ki_xy, gains.ki_xy, gains.ki_z)
+        self._imax = tuple(
+            (lim / k if k > 0.0 else 0.0)
+            for lim, k in zip(
+                (gains.int_max_xy, gains.int_max_xy, gains.int_max_z), self._ki, strict=True
+            )
+        )
+        self._band = gains.int_band_m
+        self._yaw_err = math.radians(gains.yaw_err_max_deg)
+        self.reset()
 
     def reset(self) -> None:
-        """Stateless apart from the logged internals."""
-        self._last = {}
+        """Zero the position-error integral and the logged internals."""
+        self._last: dict[str, float] = {}
+        self._int = [0.0, 0.0, 0.0]  # int e_x dt [m s], e_x = x - x_d
+        self._t_prev: float | None = None
+        self._limited = False
 
     def internals(self) -> dict[str, float]:
         """e_x components of the last update [m]."""
@@ -190,18 +246,46 @@ class Se3Position:
         pdx, pdy, pdz = reference.pos_enu_m
         vdx, vdy, vdz = reference.vel_enu_m_s
         adx, ady, adz = reference.acc_enu_m_s2
-        psi_d = reference.yaw_rad
+        psi_d = limit_yaw(reference.yaw_rad, state.euler_rad[2], self._yaw_err)
         m = self._m
         kp_xy, kp_z = self._kp_xy, self._kp_z
         kd_xy, kd_z = self._kd_xy, self._kd_z
         ex, ey, ez = px - pdx, py - pdy, pz - pdz  # Lee eq. 6
-        fx = m * (-kp_xy * ex - kd_xy * (vx - vdx) + adx)  # Lee eq. 7, 12 numerator, z up
-        fy = m * (-kp_xy * ey - kd_xy * (vy - vdy) + ady)
-        fz = m * (-kp_z * ez - kd_z * (vz - vdz) + self._g + adz)
+        if not _isfinite(ex + ey + ez + vx + vy + vz + vdx + vdy + vdz + adx + ady + adz + t_s):
+            return AttitudeCommand(0.0, (0.0, 0.0, 0.0), valid=False)
+        # integral of the position error (not in Lee et al.): conditional integration, it
+        # holds while the force is limited (tilt cone / vertical floor) and is bounded
+        dt = 0.0 if self._t_prev is None or t_s < self._t_prev else t_s - self._t_prev
+        self._t_prev = t_s
+        ia = self._int
+        if dt > 0.0 and not self._limited:
+            band = self._band
+            for i, (e, de) in enumerate(((ex, vx - vdx), (ey, vy - vdy), (ez, vz - vdz))):
+                # near the reference, or quasi-steady away from it (a constant force)
+                if not (-band <= e <= band or -0.1 <= de <= 0.1):
+                    continue
+                lim = self._imax[i]
+                v = ia[i] + e * dt
+                ia[i] = lim if v > lim else (-lim if v < -lim else v)
+        kix, _, kiz = self._ki
+        fx = m * (-kp_xy * ex - kd_xy * (vx - vdx) - kix * ia[0] + adx)  # Lee eq. 7, 12, z up
+        fy = m * (-kp_xy * ey - kd_xy * (vy - vdy) - kix * ia[1] + ady)
+        fz = m * (-kp_z * ez - kd_z * (vz - vdz) - kiz * ia[2] + self._g + adz)
         if not _isfinite(fx + fy + fz + psi_d + reference.yaw_rate_rad_s):  # one NaN/inf: all
             return AttitudeCommand(0.0, (0.0, 0.0, 0.0), valid=False)
-        if fz < 1e-3 * m * self._g:  # never ask to point the thrust downwards
-            fz = 1e-3 * m * self._g
+        limited = False
+        if fz < 0.5 * m * self._g:  # never ask for less than half g vertically
+            fz = 0.5 * m * self._g
+            limited = True
+        # the tilt budget: the horizontal force into the cone |f_h| <= f_z tan(tilt),
+        # direction kept (the true tilt, not each angle apart)
+        h2 = fx * fx + fy * fy
+        hmax = fz * self._tan_tilt
+        if h2 > hmax * hmax:
+            k = hmax / math.sqrt(h2)
+            fx, fy = fx * k, fy * k
+            limited = True
+        self._limited = limited
         cols = desired_rotation((fx, fy, fz), psi_d)
         if cols is None:
             return AttitudeCommand(0.0, (0.0, 0.0, 0.0), valid=False)
@@ -219,7 +303,14 @@ class Se3Position:
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
         f = fx * r02 + fy * r12 + fz * r22
         f = _clamp(f, self._f_min, self._f_max)
-        self._last = {"e_x": ex, "e_y": ey, "e_z": ez}
+        self._last = {
+            "e_x": ex,
+            "e_y": ey,
+            "e_z": ez,
+            "int_x": ia[0],
+            "int_y": ia[1],
+            "int_z": ia[2],
+        }
         return AttitudeCommand(
             f, (phi_d, theta_d, psi_d), (0.0, 0.0, reference.yaw_rate_rad_s), (0.0, 0.0, 0.0)
         )

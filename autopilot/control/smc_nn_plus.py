@@ -74,7 +74,7 @@ from autopilot.config import AttitudeReferenceConfig, AxisGains, QuadConfig, Smc
 from autopilot.control.base import Cascade
 from autopilot.control.nn import activation_derivative
 from autopilot.control.reference_filter import AttitudeReference
-from autopilot.control.se3 import gains_from_extra
+from autopilot.control.se3 import gains_from_extra, limit_yaw
 from autopilot.control.smc import SmcAttitudeController, attitude_command, thrust_and_tilt
 from autopilot.frames import euler_rates_from_body_rates, wrap_pi
 from autopilot.types import AttitudeCommand, Reference, TorqueCommand, VehicleState
@@ -151,6 +151,10 @@ class SmcNnPlusGains:
     int_band_m: float = _f(0.05, _NONNEG)
     int_hold_s: float = _f(1.5, _NONNEG)
     tilt_max_deg: float = _f(40.0, {"gt": 0.0, "lt": 80.0})
+    tilt_margin_deg: float = _f(0.5, _NONNEG)
+    predict_s: float = _f(0.0, _NONNEG)
+    vel_obs_omega: float = _f(0.0, _NONNEG)
+    yaw_err_max_deg: float = _f(0.0, {"ge": 0.0, "le": 180.0})
     vert_acc_min_g: float = _f(0.5, {"gt": 0.0, "le": 1.0})
     use_integral: float = _f(1.0, _FLAG)
     use_beta_nn: float = _f(1.0, _FLAG)
@@ -353,6 +357,23 @@ class PositionReferenceModel:
         self.T = best_t
         self.tau = 0.0
 
+    def preview(self, lead_s: float) -> tuple[float, float, float]:
+        """The shaped reference ``lead_s`` [s] ahead of the last :meth:`update` (no state change).
+
+        The raw reference is extrapolated with its own velocity and acceleration; the
+        plan's deviation is evaluated at tau + lead_s (zero once the plan has ended).
+        """
+        p_r, v_r, a_r = self._pp, self._vp, self._ap
+        p = p_r + lead_s * (v_r + 0.5 * lead_s * a_r)
+        v = v_r + lead_s * a_r
+        if self.tau + lead_s >= self.T:
+            return (p, v, a_r)
+        tau = self.tau
+        self.tau = tau + lead_s
+        d, dv, da, _ = self._deviation()
+        self.tau = tau
+        return (p + d, v + dv, a_r + da)
+
     def update(
         self, p_r: float, v_r: float, a_r: float, dt_s: float, x0: float, v0: float
     ) -> tuple[float, float, float]:
@@ -441,15 +462,29 @@ class _Axis:
         self.ref.reset()
 
     def step(
-        self, p_r: float, v_r: float, a_r: float, x: float, v: float, dt: float, flags: int
+        self,
+        p_r: float,
+        v_r: float,
+        a_r: float,
+        x: float,
+        v: float,
+        dt: float,
+        flags: int,
+        lead: float = 0.0,
     ) -> tuple[float, float]:
         """One axis of the position law: returns (O_i [m/s^2], s_i [m/s]).
 
         ``flags``: bit 0 smooth reference, bit 1 anti-windup, bit 2 adapt (dt > 0 and a
-        learning rate on), bit 3 fast f'(H) = 1 - tanh^2 (tanh, a = 1).
+        learning rate on), bit 3 fast f'(H) = 1 - tanh^2 (tanh, a = 1). ``lead`` [s]: the
+        state (x, v) is predicted that far ahead, so the reference is taken there too.
         """
         if flags & 1:
             xd, vd, ad = self.ref.update(p_r, v_r, a_r, dt, x, v)
+            if lead > 0.0:
+                xd, vd, ad = self.ref.preview(lead)
+        elif lead > 0.0:
+            xd = p_r + lead * (v_r + 0.5 * lead * a_r)
+            vd, ad = v_r + lead * a_r, a_r
         else:
             xd, vd, ad = p_r, v_r, a_r
         e = xd - x  # eq. 3.3 error, e = x_d - x
@@ -509,7 +544,19 @@ class SmcNnPlusPosition:
         self.g_m_s2 = af.gravity_m_s2
         self.thrust_min_n = config.limits.thrust_min_frac * af.max_thrust_n
         self.thrust_max_n = config.limits.thrust_max_frac * af.max_thrust_n
-        self.tilt_max_rad = math.radians(gains.tilt_max_deg)
+        # the tilt budget: never more than the setpoint limit the link enforces
+        # (limits.tilt_max_deg, which the daemon clamps each angle to), less a margin, so
+        # that the clamp never has to act on what this loop sends
+        tilt_deg = min(gains.tilt_max_deg, config.limits.tilt_max_deg - gains.tilt_margin_deg)
+        if not tilt_deg > 0.0:
+            raise ValueError("extra_gains.smc_nn_plus.tilt_margin_deg leaves no tilt")
+        self.tilt_max_rad = math.radians(tilt_deg)
+        self.predict_s = gains.predict_s
+        self.yaw_err_max = math.radians(gains.yaw_err_max_deg)
+        # velocity observer on the position estimate (0 = use the reported velocity):
+        # p' = v + L1 (p_m - p), v' = a + L2 (p_m - p), critically damped-ish (zeta 0.7)
+        w = gains.vel_obs_omega
+        self._obs_l1, self._obs_l2 = 1.4 * w, w * w
         self.tan_tilt = math.tan(self.tilt_max_rad)
         self.oz_min = gains.vert_acc_min_g * self.g_m_s2  # floor on o_z + g [m/s^2]
         g = gains
@@ -568,6 +615,8 @@ class SmcNnPlusPosition:
         for ax in self._axes:  # nominal alpha, beta; sigma = 0; fresh plans
             ax.reset()
         self._t_prev: float | None = None
+        self._f_last = self.g_m_s2  # last commanded specific thrust U1 / m [m/s^2]
+        self._obs: list[float] | None = None  # observer state px, py, pz, vx, vy, vz
         self.att_ref.reset()
         self._internals: dict[str, float] = {}
 
@@ -618,11 +667,47 @@ class SmcNnPlusPosition:
         self._t_prev = t_s
         flags = self._flags if dt > 0.0 else self._flags & ~4  # no adaptation at dt = 0
         ax, ay, az = self._axes
-        o_x, s_x = ax.step(a0, b0, c0, px, vx, dt, flags)
-        o_y, s_y = ay.step(a1, b1, c1, py, vy, dt, flags)
-        o_z, s_z = az.step(a2, b2, c2, pz, vz, dt, flags)
+        lead = self.predict_s
+        l2 = self._obs_l2
+        if lead > 0.0 or l2 > 0.0:
+            # the acceleration the vehicle has now: the last thrust command along the
+            # measured body z (R e3, eq. 2.9) minus g [m/s^2, ENU]
+            qw, qx, qy, qz = state.q_flu_to_enu
+            f = self._f_last
+            acx = f * 2.0 * (qx * qz + qw * qy)
+            acy = f * 2.0 * (qy * qz - qw * qx)
+            acz = f * (1.0 - 2.0 * (qx * qx + qy * qy)) - self.g_m_s2
+        if l2 > 0.0:
+            # velocity from the position estimate and the known acceleration: the reported
+            # velocity can carry a bias the position does not (PX4 SIH: 0.3 m/s for seconds)
+            ob = self._obs
+            if ob is None:
+                ob = self._obs = [px, py, pz, vx, vy, vz]
+            elif dt > 0.0:
+                l1 = self._obs_l1
+                rx, ry, rz = px - ob[0], py - ob[1], pz - ob[2]
+                ob[0] += dt * (ob[3] + l1 * rx)
+                ob[1] += dt * (ob[4] + l1 * ry)
+                ob[2] += dt * (ob[5] + l1 * rz)
+                ob[3] += dt * (acx + l2 * rx)
+                ob[4] += dt * (acy + l2 * ry)
+                ob[5] += dt * (acz + l2 * rz)
+            vx, vy, vz = ob[3], ob[4], ob[5]
+        if lead > 0.0:
+            # delay-aware: predict the state lead seconds ahead (the inner attitude loop's
+            # lag and the estimate's delay) with that acceleration
+            h = 0.5 * lead * lead
+            px, py, pz = (
+                px + lead * vx + h * acx,
+                py + lead * vy + h * acy,
+                pz + lead * vz + h * acz,
+            )
+            vx, vy, vz = vx + lead * acx, vy + lead * acy, vz + lead * acz
+        o_x, s_x = ax.step(a0, b0, c0, px, vx, dt, flags, lead)
+        o_y, s_y = ay.step(a1, b1, c1, py, vy, dt, flags, lead)
+        o_z, s_z = az.step(a2, b2, c2, pz, vz, dt, flags, lead)
         antiwindup = self.antiwindup
-        psi_d = reference.yaw_rad
+        psi_d = limit_yaw(reference.yaw_rad, state.euler_rad[2], self.yaw_err_max)
         gm = self.g_m_s2
         tilt_cut = False
         vert_cut = False
@@ -658,6 +743,7 @@ class SmcNnPlusPosition:
             self.thrust_min_n,
             self.thrust_max_n,
         )
+        self._f_last = u1 / self.mass_kg
         tilt_cut = tilt_cut or phi_d != phi_raw or theta_d != theta_raw
         # per axis, the sign of the demand the tilt / thrust limits cut off (anti-windup)
         ax.sat = (1 if o_x > 0.0 else -1) if tilt_cut else 0
