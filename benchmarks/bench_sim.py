@@ -1,6 +1,15 @@
 """Closed-loop real-time factor and controller cost, for every registered controller.
 
-Run: ``python benchmarks/bench_sim.py [--duration 30] [--repeats 3] [--kernel auto]``
+Run: ``python benchmarks/bench_sim.py [--duration 30] [--repeats 3] [--kernel auto]
+[--loop own|px4]``, or ``python benchmarks/bench_sim.py --cli [--loop px4] [--repeats 3]``
+for what users run.
+
+``--cli`` times the command itself, ``sitl-plant sim SCENARIO --loop LOOP --json`` in a
+fresh process, end to end (wall and CPU time of the child, Python start-up included), and
+splits it with the command's own JSON into start-up (``startup_s``: imports, loading the
+numba kernel from its cache), the closed loop (``wall_time_s``) and the rest (Python's
+start-up, metrics, output). The closed loop's real-time factor there is the one the
+command prints.
 
 For each controller that imports:
 
@@ -104,18 +113,76 @@ def _component_us(cfg, scenario, n: int = 20000) -> dict[str, float]:
     return res
 
 
+def _cli(args) -> None:
+    """Time ``sitl-plant sim`` end to end in child processes (see the module docstring)."""
+    import json
+    import resource
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "sitl_plant.cli", "sim", args.scenario, "--loop", args.loop]
+    cmd += ["--json"]
+    if args.controller:
+        cmd += ["--controller", args.controller]
+    env = dict(os.environ)
+    if args.kernel == "python":
+        env[dynamics.NO_NUMBA_ENV] = "1"
+    print(f"command: {' '.join(cmd[1:])}")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"{'run':>3s} {'e2e wall':>9s} {'e2e cpu':>8s} {'start-up':>9s} {'loop':>7s} "
+        f"{'rest':>6s} {'RTF e2e':>8s} {'RTF e2e cpu':>12s} {'RTF loop':>9s} {'RTF loop cpu':>13s}"
+    )
+    rows = []
+    for i in range(args.repeats):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        if out.returncode not in (0, 1):
+            raise SystemExit(f"command failed ({out.returncode}): {out.stderr[-500:]}")
+        js = json.loads(out.stdout)
+        sim, loop, start = js["sim_time_s"], js["wall_time_s"], js["startup_s"]
+        lcpu = js["loop_cpu_s"]
+        rest = wall - loop - start
+        rows.append((wall, cpu, start, loop, sim, lcpu))
+        print(
+            f"{i:3d} {wall:9.2f} {cpu:8.2f} {start:9.2f} {loop:7.2f} {rest:6.2f} "
+            f"{sim / wall:8.1f} {sim / cpu:12.1f} {sim / loop:9.1f} {sim / lcpu:13.1f}"
+        )
+    best = min(rows, key=lambda r: r[1])
+    print(
+        f"best (by CPU): end to end {best[4] / best[0]:.1f}x real time, {best[4] / best[1]:.1f}x "
+        f"per CPU second; closed loop {best[4] / best[3]:.1f}x wall, {best[4] / best[5]:.1f}x "
+        f"per CPU second; start-up {best[2]:.2f} s wall"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scenario", default="step")
     ap.add_argument("--kernel", choices=("auto", "python", "numba"), default="auto")
+    ap.add_argument("--loop", choices=("own", "px4"), default="own", help="closed loop")
+    ap.add_argument("--cli", action="store_true", help="time the sitl-plant sim command")
+    ap.add_argument("--controller", default=None, help="--cli: controller (default scenario's)")
     args = ap.parse_args()
+    if args.cli:
+        _cli(args)
+        return
     if args.kernel == "python":
         os.environ[dynamics.NO_NUMBA_ENV] = "1"
     cfg = load_quad_config()
     scen = load_scenario(args.scenario, [f"duration_s={args.duration}"])
-    print(f"scenario {scen.name}, {args.duration:g} s, plant 1 kHz, control 1 kHz")
+    rates = (
+        "control 1 kHz"
+        if args.loop == "own"
+        else f"position loop {scen.offboard_rate_hz:g} Hz, PX4 inner loop {scen.inner_rate_hz:g} Hz"
+    )
+    print(f"scenario {scen.name}, {args.duration:g} s, loop {args.loop}, plant 1 kHz, {rates}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(
         f"{'controller':14s} {'RTF best':>9s} {'RTF median':>11s} {'RTF cpu':>8s} "
@@ -130,9 +197,9 @@ def main() -> None:
         rtfs, cpu_rtfs = [], []
         result = None
         for _ in range(args.repeats):
-            ctrl = make_controller(name, cfg)
+            ctrl = make_controller(name, cfg) if args.loop == "own" else name
             t0, c0 = time.perf_counter(), time.process_time()
-            result = simulate(scen, cfg, ctrl)
+            result = simulate(scen, cfg, ctrl, loop=args.loop)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             rtfs.append(result.sim_time_s / wall)
             cpu_rtfs.append(result.sim_time_s / cpu)

@@ -382,6 +382,19 @@ def _simulate_px4(
     )
 
 
+def warm_up(scenario: Scenario, config: QuadConfig, loop: str = "own") -> None:
+    """Do the one-off work :func:`simulate` would otherwise do inside the loop's time.
+
+    Selects (and, for numba, loads from its cache) the plant kernel and imports the
+    modules of ``loop``. Callers that time :func:`simulate` call this first, so the
+    real-time factor they report is the loop's; the start-up cost is reported apart.
+    """
+    build_plant_params(scenario, config)
+    if loop == "px4":
+        import autopilot.daemon  # noqa: F401
+        import sitl_plant.vehicle.attitude  # noqa: F401
+
+
 def _onset_item_end(mission_ref: MissionReference, t_onset_s: float) -> float:
     """Mission time [s] at which the item that starts at the onset (step/path) ends."""
     segs = mission_ref.segments

@@ -10,7 +10,13 @@
 
     {"scenario", "controller", "status", "sim_time_s", "wall_time_s",
      "metrics": {"x"|"y"|"z": {"reach_s", "overshoot_pct", "sse_m", "rms_m"}},
-     "max_tilt_deg", "chattering": {"U2", "U3", "U4"}}
+     "max_tilt_deg", "chattering": {"U2", "U3", "U4"}, "loop", "startup_s", "loop_cpu_s"}
+
+``wall_time_s`` is the closed loop's wall time (its real-time factor is
+``sim_time_s / wall_time_s``); ``startup_s`` is the one-off cost before it, from the import
+of this module (imports, loading the numba kernel from its cache); ``loop_cpu_s`` the
+loop's CPU time (robust to other processes on the cores). Python's own start-up
+comes on top; ``benchmarks/bench_sim.py --cli`` times the whole command.
 
 (``null`` for a reach never held, an axis without a step, or a non-finite number;
 ``status`` is ``ok``, ``diverged`` or ``invalid_command``; definitions in
@@ -45,7 +51,10 @@ from autopilot.mission.schema import gain_overrides
 from autopilot.thesis import TABLE_4_3
 from autopilot.yamlio import ConfigError
 from sitl_plant.scenario import Scenario, load_scenario
-from sitl_plant.simulate import LOOPS, SimResult, simulate
+from sitl_plant.simulate import LOOPS, SimResult, simulate, warm_up
+
+#: When this module was imported (early in the ``sitl-plant`` process) [perf_counter s].
+T_IMPORTED = time.perf_counter()
 
 #: Scenarios for which Table 4.3 applies.
 THESIS_SCENARIOS = ("step",)
@@ -106,9 +115,11 @@ def run_timed(
 ) -> tuple[SimResult, float]:
     """:func:`simulate` plus its wall time [s] (the runner owns the clock).
 
-    With ``loop="px4"`` a controller given by name is built by :func:`simulate` (as the
-    daemon builds it); the build is not timed in either loop.
+    With ``loop="px4"`` a controller given by name is built as the daemon builds it.
+    Neither the build nor the one-off start-up (:func:`sitl_plant.simulate.warm_up`: the
+    numba kernel's load, imports) is timed: the wall time is the loop's.
     """
+    warm_up(scenario, config, loop)
     if isinstance(controller, Cascade):
         ctrl: str | Cascade = controller
     elif loop == "own":
@@ -203,13 +214,15 @@ def format_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join([line(header), "  ".join("-" * w for w in widths), *map(line, rows)])
 
 
-def summary_line(result: SimResult, wall_time_s: float) -> str:
-    """One line: status, simulated and wall time, real-time factor."""
+def summary_line(result: SimResult, wall_time_s: float, startup_s: float | None = None) -> str:
+    """One line: status, simulated and wall time, real-time factor (and start-up time)."""
     rtf = result.sim_time_s / wall_time_s if wall_time_s > 0 else math.inf
     loop = "" if result.loop == "own" else f" [loop {result.loop}]"
+    start = "" if startup_s is None else f"; start-up {startup_s:.2f} s (imports, kernel load)"
     return (
         f"{result.scenario} / {result.controller}{loop}: {result.status} ({result.message}); "
         f"{result.sim_time_s:g} s simulated in {wall_time_s:.2f} s ({rtf:.0f}x real time)"
+        f"{start}"
     )
 
 
@@ -265,7 +278,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"sitl-plant sim: cannot run controller {controller!r}: {exc}", file=sys.stderr)
         return 2
     try:
+        warm_up(scenario, config, loop)
+        startup = time.perf_counter() - T_IMPORTED
+        cpu0 = time.process_time()
         result, wall = run_timed(scenario, config, ctrl, loop)
+        loop_cpu = time.process_time() - cpu0
     except ValueError as exc:  # e.g. a mission without a step/path onset, or without home
         print(f"sitl-plant sim: cannot fly scenario {scenario.name!r}: {exc}", file=sys.stderr)
         return 2
@@ -273,9 +290,10 @@ def main(args: argparse.Namespace) -> int:
         paths = write_plots(scenario, config, result, args.plot)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.json:
-        print(json.dumps(result_json(result, wall)))
+        extra = {"startup_s": startup, "loop_cpu_s": loop_cpu}
+        print(json.dumps({**result_json(result, wall), **extra}))
     else:
-        print(summary_line(result, wall))
+        print(summary_line(result, wall, startup))
         thesis = (
             thesis_rows(controller) if scenario.name in THESIS_SCENARIOS and loop == "own" else {}
         )

@@ -159,8 +159,8 @@ class ControlAllocator:
 
     def _desaturate(self, sp: list[float], vec: tuple[float, ...], increase_only: bool) -> None:
         g = self._gain(vec, sp)
-        if increase_only and g < 0.0:
-            return
+        if g == 0.0 or (increase_only and g < 0.0):
+            return  # nothing to remove along vec (the second gain would be 0 too)
         for i in range(self.n):
             sp[i] += g * vec[i]
         g = 0.5 * self._gain(vec, sp)
