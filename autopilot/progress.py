@@ -51,7 +51,6 @@ def bar(
         file=stream if stream is not None else sys.stderr,
         disable=not show,
         leave=False,
-        dynamic_ncols=True,
     )
 
 
@@ -77,7 +76,6 @@ def activity(desc: str, *, show: bool, stream: IO[str] | None = None) -> Iterato
         disable=not show,
         leave=False,
         bar_format="{desc}: {elapsed}",
-        dynamic_ncols=True,
     )
     done = threading.Event()
     ticker = None
