@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import io
 import os
+import select
 import subprocess
 import sys
 import time
@@ -85,7 +86,10 @@ def test_progress_draws_on_a_terminal_and_not_with_json(monkeypatch):
         with progress.bar(2, "compare", show=True, stream=tty) as b:
             b.update(2)
         tty.flush()
-        out = os.read(master, 65536).decode(errors="replace")
+        raw = b""
+        while select.select([master], [], [], 0.3)[0]:
+            raw += os.read(master, 65536)
+        out = raw.decode(errors="replace")
         assert "simulating step: 00:0" in out and "compare" in out and "/2 [" in out
         assert "\r" in out  # one line redrawn in place
     finally:
