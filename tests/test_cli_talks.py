@@ -6,11 +6,7 @@ import argparse
 import io
 import os
 import select
-import subprocess
-import sys
 import time
-
-import pytest
 
 from autopilot import progress
 
@@ -97,10 +93,4 @@ def test_progress_draws_on_a_terminal_and_not_with_json(monkeypatch):
         tty.close()
 
 
-@pytest.mark.slow
-def test_sim_json_stays_clean_on_stderr(tmp_path):
-    r = subprocess.run(
-        [sys.executable, "-m", "sitl_plant.cli", "sim", "step", "--json"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=180,
-    )  # fmt: skip
-    assert r.returncode == 0 and r.stderr == "", r.stderr
+# `sitl-plant sim step --json` keeps stderr empty off a terminal: tests/test_wheel_install.py

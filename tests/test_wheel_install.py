@@ -99,6 +99,7 @@ def test_sim_and_dry_run_by_name_from_an_empty_directory(installed):
         cwd=work, env=env, capture_output=True, text=True, timeout=180,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stderr == ""  # --json and no terminal: no progress line, nothing else
     sim = json.loads(r.stdout)
     assert sim["scenario"] == "step" and sim["status"] == "ok"
     assert sim["metrics"]["z"]["sse_m"] < 0.05
