@@ -75,8 +75,8 @@ def packaged_path(kind: str, name: str) -> Path:
         return cand
     known = ", ".join(packaged_names(kind)) or "none"
     raise ConfigError(
-        [ConfigIssue(name, 1, 1, "", f"no such file, and no packaged {kind} of that name "
-                     f"(packaged {kind}s: {known})")],
+        [ConfigIssue(name, 1, 1, "", f"cannot read file: no such file, and no packaged {kind} "
+                     f"of that name (packaged {kind}s: {known})")],
         unreadable=True,
     )  # fmt: skip
 
@@ -88,13 +88,21 @@ def resolve_config_path(name_or_path: str | Path, kind: str) -> Path:
     Raises :class:`autopilot.yamlio.ConfigError` (unreadable) when it is neither.
     """
     p = Path(name_or_path)
-    if p.is_file():
+    if p.exists():  # a file, or something the loader reports as unreadable
         return p
     if _is_bare_name(str(name_or_path)):
         return packaged_path(kind, str(name_or_path))
     known = ", ".join(packaged_names(kind)) or "none"
     raise ConfigError(
-        [ConfigIssue(str(p), 1, 1, "", f"no such file (packaged {kind}s, by name: {known})")],
+        [
+            ConfigIssue(
+                str(p),
+                1,
+                1,
+                "",
+                f"cannot read file: no such file (packaged {kind}s, by name: {known})",
+            )
+        ],
         unreadable=True,
     )
 
