@@ -128,3 +128,38 @@ def test_mission_link_hands_mavsdk_its_own_syntax():
     assert Link("tcp:127.0.0.1:5760").url == "tcpout://127.0.0.1:5760"
     with pytest.raises(LinkUrlError):
         Link("bogus:foo")
+
+
+def test_mavsdk_accepts_every_translation():
+    """MAVSDK's own URL parser takes what to_mavsdk() makes (CONNECTION_URL_INVALID if not)."""
+    import asyncio
+    import os
+    import tty
+
+    from conftest import free_tcp_port, free_udp_port
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    given = [
+        f"udpin:127.0.0.1:{free_udp_port()}",
+        f"udpout:127.0.0.1:{free_udp_port()}",
+        f"tcpin:127.0.0.1:{free_tcp_port()}",
+        f"{os.ttyname(slave)},921600",
+    ]
+
+    async def main() -> list[str]:
+        failed = []
+        for url in given:
+            sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            try:
+                await asyncio.wait_for(sdk.add_any_connection(parse_url(url).to_mavsdk()), 10)
+            except Exception as exc:  # MavsdkConnectionError
+                failed.append(f"{url}: {exc}")
+        return failed
+
+    try:
+        assert asyncio.run(main()) == []
+    finally:
+        os.close(master)
+        os.close(slave)
