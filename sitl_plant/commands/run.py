@@ -150,7 +150,7 @@ def add_parser(subparsers) -> None:
         default="udp",
         help="virtual Pixhawk only: HIL over loopback UDP/TCP (default, PX4-style, two "
         "threads) or in memory (the same encoded MAVLink bytes, one thread, faster); the "
-        "offboard/GCS links are UDP either way",
+        "offboard/GCS links are UDP either way (or --offboard-serial)",
     )
     p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING, ...")
     add_plant_arguments(p)
