@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -27,6 +28,10 @@ import pytest
 from conftest import REPO
 
 pytestmark = [pytest.mark.slow, pytest.mark.e2e]
+
+#: what a wheel build never needs (environments, caches, build output, logs)
+_NOT_SOURCE = (".venv", ".git", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
+               ".ruff_cache", ".hypothesis", "autopilot-demo", "logs", "out")  # fmt: skip
 
 
 def _env(venv_dir: Path) -> dict[str, str]:
@@ -41,8 +46,11 @@ def installed(tmp_path_factory):
     """(venv dir, empty working dir, wheel path) with the wheel installed."""
     root = tmp_path_factory.mktemp("wheel")
     dist = root / "dist"
+    # build from a clean copy: an in-tree build/ directory can carry stale modules along
+    src = root / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(*_NOT_SOURCE))
     r = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(REPO)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(src)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
