@@ -238,6 +238,17 @@ def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str) -> a
     return vns
 
 
+def fly_hint(vns: argparse.Namespace) -> str:
+    """The `autopilot fly` command line that flies this vehicle (for the log)."""
+    serial = getattr(vns, "offboard_serial", None)
+    if serial is not None:
+        return (
+            f"autopilot fly step --connect DEVICE,{serial[1]}  (DEVICE: the far end of {serial[0]})"
+        )
+    host, port = getattr(vns, "offboard_remote", ("127.0.0.1", 14540))
+    return f"autopilot fly step --connect udpin:{host}:{port}"
+
+
 def _airframe_and_order(args: argparse.Namespace):
     """(QuadConfig, motor-order name, motor order) from ``run``'s arguments."""
     quad = load_quad_config(args.config, overrides=args.set or None)
@@ -362,6 +373,7 @@ def main(args: argparse.Namespace) -> int:
 
         thread = threading.Thread(target=run_vehicle, name="virtual-pixhawk", daemon=True)
         thread.start()
+        LOG.info("waiting for an offboard autopilot; in another terminal: %s", fly_hint(vns))
     try:
         rc = plant.run(stop)
     except KeyboardInterrupt:
