@@ -170,7 +170,7 @@ def add_parser(subparsers) -> None:
         default="udp",
         help="virtual Pixhawk only: HIL over loopback UDP/TCP (default, PX4-style, two "
         "threads) or in memory (the same encoded MAVLink bytes, one thread, faster); the "
-        "offboard/GCS links are UDP either way",
+        "offboard/GCS links are UDP either way (or --offboard-serial)",
     )
     p.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING, ...")
     add_plant_arguments(p)
@@ -257,6 +257,17 @@ def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str) -> a
             "file unmodified", " ".join(args.set),
         )  # fmt: skip
     return vns
+
+
+def fly_hint(vns: argparse.Namespace) -> str:
+    """The `autopilot fly` command line that flies this vehicle (for the log)."""
+    serial = getattr(vns, "offboard_serial", None)
+    if serial is not None:
+        return (
+            f"autopilot fly step --connect DEVICE,{serial[1]}  (DEVICE: the far end of {serial[0]})"
+        )
+    host, port = getattr(vns, "offboard_remote", ("127.0.0.1", 14540))
+    return f"autopilot fly step --connect udpin:{host}:{port}"
 
 
 def _airframe_and_order(args: argparse.Namespace):
@@ -385,6 +396,7 @@ def main(args: argparse.Namespace) -> int:
 
         thread = threading.Thread(target=run_vehicle, name="virtual-pixhawk", daemon=True)
         thread.start()
+        LOG.info("waiting for an offboard autopilot; in another terminal: %s", fly_hint(vns))
     try:
         rc = plant.run(stop)
     except KeyboardInterrupt:
