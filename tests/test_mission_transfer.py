@@ -66,7 +66,15 @@ class _Background:
 class MissionTestVehicle(_Background):
     """Test-only vehicle: heartbeat, version, home, command acks, and the mission server."""
 
-    def __init__(self, gcs_port: int, home: Home = HOME, sysid: int = 1, compid: int = 1):
+    def __init__(
+        self,
+        gcs_port: int,
+        home: Home | None = HOME,
+        sysid: int = 1,
+        compid: int = 1,
+        mis_dist_1wp: float = 900.0,
+    ):
+        self.mis_dist_1wp = mis_dist_1wp
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
@@ -91,7 +99,8 @@ class MissionTestVehicle(_Background):
             if now >= next_hb:
                 next_hb = now + 0.5
                 self.send(m.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3))  # PX4 quadrotor
-                self.send(self._home_msg())
+                if self.home is not None:
+                    self.send(self._home_msg())
             r, _, _ = select.select([self.sock], [], [], 0.02)
             if r:
                 try:
@@ -130,8 +139,12 @@ class MissionTestVehicle(_Background):
                 )
                 self.send(m.MAVLink_autopilot_version_message(
                     caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18))  # fmt: skip
-            elif wants == 242:
+            elif wants == 242 and self.home is not None:
                 self.send(self._home_msg())
+            return
+        if t == "PARAM_REQUEST_READ" and msg.param_id == "MIS_DIST_1WP":
+            self.send(m.MAVLink_param_value_message(b"MIS_DIST_1WP", self.mis_dist_1wp,
+                                                    m.MAV_PARAM_TYPE_REAL32, 1, 0))  # fmt: skip
             return
         with self.lock:
             out = self.server.handle(msg, now)

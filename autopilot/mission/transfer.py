@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 import sys
 from collections.abc import Callable
@@ -51,9 +52,12 @@ from autopilot.mission.schema import Home, Mission
 #: Commands whose item has a position for PX4's first-waypoint check (MissionBlock::
 #: item_contains_position): waypoint, loiters, land, takeoff, loiter-to-alt, VTOL.
 _POSITION_COMMANDS = frozenset({16, 17, 19, 21, 22, 31, 84, 85})
+_NAV_TAKEOFF = 22
 #: PX4 v1.14.3's default MIS_DIST_1WP [m] (read from the bundled SITL); used only in
 #: messages, the vehicle's own value is always read.
 PX4_DEFAULT_MIS_DIST_1WP_M = 900.0
+#: Longest wait [s] for the vehicle's HOME_POSITION when a mission is placed around it.
+HOME_WAIT_S = 10.0
 
 
 class TransferError(RuntimeError):
@@ -314,8 +318,9 @@ class Link:
         """Clear one MAV_MISSION_TYPE on the vehicle; raises :class:`TransferError`.
 
         MISSION: mission_raw ``clear_mission``; FENCE: the geofence plugin's
-        ``clear_geofence``; RALLY: an upload of no rally points (MISSION_COUNT 0, which
-        PX4 treats as a clear of that type).
+        ``clear_geofence``; RALLY: MISSION_CLEAR_ALL(mission_type 2) through MAVSDK's
+        mavlink_direct plugin (MAVSDK has no rally clear, and refuses an empty rally
+        upload with NO_MISSION_AVAILABLE), waiting for the vehicle's MISSION_ACK.
         """
         what = f"{MISSION_TYPE_NAMES[mission_type]} clear"
 
@@ -325,7 +330,7 @@ class Link:
 
                 await GeofenceAsync(self.system).clear_geofence()
             elif mission_type == MAV_MISSION_TYPE_RALLY:
-                await self._plugin().upload_rally_points([])
+                await self._clear_all(MAV_MISSION_TYPE_RALLY)
             else:
                 await self._plugin().clear_mission()
 
@@ -333,8 +338,47 @@ class Link:
             await asyncio.wait_for(run(), self.timeout_s)
         except TimeoutError as exc:
             raise TransferError("timeout", f"{what} timed out after {self.timeout_s:g} s") from exc
+        except TransferError:
+            raise
         except Exception as exc:
             raise _mission_raw_error(exc, what) from exc
+
+    async def _clear_all(self, mission_type: int, attempts: int = 3, wait_s: float = 1.5) -> None:
+        """MISSION_CLEAR_ALL(mission_type) and its MISSION_ACK, through mavlink_direct."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        md = MavlinkDirectAsync(self.system)
+        sysid = await self.system.get_system_id()
+        acks: asyncio.Queue = asyncio.Queue()
+
+        async def listen():
+            async for msg in md.subscribe_message("MISSION_ACK"):
+                fields = json.loads(msg.fields_json or "{}")
+                if int(fields.get("mission_type", -1)) == mission_type:
+                    await acks.put(int(fields.get("type", -1)))
+
+        task = asyncio.ensure_future(listen())
+        try:
+            await asyncio.sleep(0.1)  # subscribed before the request goes out
+            body = {"target_system": sysid, "target_component": 1, "mission_type": mission_type}
+            for _ in range(attempts):
+                await md.send_message(
+                    MavlinkMessage("MISSION_CLEAR_ALL", 0, 0, sysid, 1, json.dumps(body))
+                )
+                try:
+                    result = await asyncio.wait_for(acks.get(), wait_s)
+                except TimeoutError:
+                    continue
+                if result != 0:
+                    raise TransferError("nack", f"the vehicle refused the clear (MISSION_ACK "
+                                        f"type {result})")  # fmt: skip
+                return
+            raise TransferError("timeout", f"no MISSION_ACK to the clear after {attempts} tries")
+        finally:
+            task.cancel()
+            with contextlib.suppress(BaseException):
+                await task
 
 
 # --------------------------------------------------------------------------- operations
@@ -351,7 +395,7 @@ async def upload_home(
     """
     if mission.frame != "global" or mission.home is None or mission.home.alt_m is None:
         try:
-            vh = await link.home(timeout_s=10.0)
+            vh = await link.home(timeout_s=HOME_WAIT_S)
         except TransferError as exc:
             if exc.kind != "no_home":
                 raise
@@ -386,7 +430,9 @@ def first_waypoint_problem(
 
     Like PX4 v1.14 (``MissionFeasibilityChecker::checkDistanceToFirstWaypoint``): the
     horizontal distance from the vehicle's home to the first item with a position must be
-    below ``max_dist_m``; ``max_dist_m`` <= 0 (or unknown) disables the check.
+    below ``max_dist_m``; ``max_dist_m`` <= 0 (or unknown) disables the check. A takeoff
+    within 1 m of the home (ours: placed there) is skipped, so that the check applies to
+    the first waypoint the mission author placed.
     """
     if max_dist_m is None or not max_dist_m > 0:
         return None
@@ -395,6 +441,11 @@ def first_waypoint_problem(
             n, e, _ = frames.geodetic_to_ned(it.x / 1e7, it.y / 1e7, 0.0, vehicle_home.lat_deg,
                                              vehicle_home.lon_deg, 0.0)  # fmt: skip
             d = math.hypot(n, e)
+            if it.command == _NAV_TAKEOFF and d < 1.0:
+                # our own takeoff is placed at the vehicle's home (the YAML takeoff has no
+                # horizontal position): PX4's check would pass trivially, so it applies to
+                # the first item after it (stricter than PX4, on purpose)
+                continue
             if d < max_dist_m:
                 return None
             return (
@@ -447,7 +498,7 @@ async def upload_and_verify(
     vehicle_home = home
     if mission.frame == "global":
         with contextlib.suppress(TransferError):
-            vehicle_home = await link.home(timeout_s=10.0)
+            vehicle_home = await link.home(timeout_s=HOME_WAIT_S)
     max_dist = await link.param_float("MIS_DIST_1WP")
     problem = first_waypoint_problem(items, vehicle_home, max_dist)
     if problem is not None:
