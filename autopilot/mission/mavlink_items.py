@@ -112,6 +112,12 @@ PX4_MISSION_FRAME_COMMANDS = frozenset(
      2000, 2001, 2500, 2501, 200, 206, 260, 214, 530, 531, 3000, 93, 20, 196, 197, 112, 114}
 )  # fmt: skip
 PX4_ACCEPTED_FRAMES = frozenset({0, 2, 3, 5, 6})
+#: Params PX4 v1.14.3 sends back for a positioned (global-frame) item
+#: (``format_mavlink_mission_item``); the others come back as 0. E.g. DO_SET_ROI with mode 3
+#: at a location is downloaded with param1 = 0 (observed on the bundled SITL).
+PX4_RETURNED_PARAMS = {16: (1, 2, 4), 17: (3, 4), 19: (1, 2, 3, 4), 21: (2, 4), 22: (4,),
+                       31: (1, 2, 4), 84: (4,), 85: (4,), 5001: (1, 3), 5002: (1, 3),
+                       5003: (1, 3), 5004: (1, 3)}  # fmt: skip
 FENCE_COMMANDS = frozenset({5001, 5002, 5003, 5004, 5000})
 
 #: Commands this module writes and reads back.
@@ -168,6 +174,14 @@ class MissionItemInt:
     y: int = 0
     z: float = 0.0
     mission_type: int = MAV_MISSION_TYPE_MISSION
+
+
+def px4_returned_form(it: MissionItemInt) -> MissionItemInt:
+    """``it`` as PX4 sends it back on download (params PX4 does not keep zeroed)."""
+    if it.frame == MAV_FRAME_MISSION:
+        return it
+    keep = PX4_RETURNED_PARAMS.get(it.command, ())
+    return replace(it, **{f"param{k}": 0.0 for k in (1, 2, 3, 4) if k not in keep})
 
 
 def f32(v: float) -> float:
@@ -663,6 +677,10 @@ def _decode_command(it: MissionItemInt, home: Home | None, to_frame) -> Command:
     """A pass-through item -> :class:`Command` (see :func:`_command_fields`)."""
     name = f"command {it.command}"
     p14 = [it.param1, it.param2, it.param3, it.param4]
+    if it.command == 201 and it.frame in _GLOBAL_FRAMES:
+        # DO_SET_ROI at a location: PX4 downloads it with param1 = 0, yet a positioned
+        # DO_SET_ROI is MAV_ROI_LOCATION (PX4 accepts only that mode, or NONE, there)
+        p14[0] = 3.0
     probe = Command(id=it.command, params=(*[_opt(v) for v in p14], 0.0, 0.0, 0.0))
     if probe.has_position:
         if it.frame not in _GLOBAL_FRAMES:

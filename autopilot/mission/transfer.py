@@ -44,6 +44,7 @@ from autopilot.mission.mavlink_items import (
     items_to_rally,
     mission_to_items,
     mission_to_yaml,
+    px4_returned_form,
     rally_to_items,
     with_fence_and_rally,
 )
@@ -507,7 +508,8 @@ async def upload_and_verify(
     await _retry(lambda: link.upload(items, progress), attempts, log, "upload")
     log("verifying: downloading the mission back")
     got = await _retry(link.download, attempts, log, "verification download")
-    diffs = items_equivalent(items, got)
+    # compared with what PX4 can send back (it drops e.g. DO_SET_ROI's mode at a location)
+    diffs = items_equivalent(tuple(px4_returned_form(it) for it in items), got)
     if diffs:
         shown = "; ".join(diffs[:5]) + (" ..." if len(diffs) > 5 else "")
         raise TransferError("mismatch", f"verification failed: {shown}")

@@ -49,6 +49,9 @@ PX4 behaviour reproduced:
   stored as PX4 stores them: downloaded in MAV_FRAME_GLOBAL_INT (5), autocontinue 0,
   current 1 on item 0; a rally item is always returned as NAV_RALLY_POINT (5100). A fence
   or rally command (5000-5004, 5100) in a MISSION upload: ACK(MAV_MISSION_ERROR);
+  positioned mission items keep only the params PX4 sends back
+  (:func:`autopilot.mission.mavlink_items.px4_returned_form`: e.g. DO_SET_ROI at a
+  location comes back with param1 = 0, as on PX4);
 * frames and commands exactly as PX4 v1.14.3's ``parse_mavlink_mission_item``
   (:data:`autopilot.mission.mavlink_items.PX4_GLOBAL_FRAME_COMMANDS` /
   ``PX4_MISSION_FRAME_COMMANDS``): global frames 0, 3 (and 5, 6 in MISSION_ITEM_INT,
@@ -82,6 +85,7 @@ from autopilot.mission.mavlink_items import (
     PX4_GLOBAL_FRAME_COMMANDS,
     PX4_MISSION_FRAME_COMMANDS,
     MissionItemInt,
+    px4_returned_form,
 )
 
 MAV_CMD_DO_JUMP = 177
@@ -428,7 +432,7 @@ def _stored(it: MissionItemInt, mtype: int) -> MissionItemInt:
     """An accepted item as PX4 stores it and will send it back (see the module docstring)."""
     frame = _STORE_FRAME.get(it.frame, it.frame)
     if mtype == MAV_MISSION_TYPE_MISSION:
-        return replace(it, frame=frame, mission_type=mtype)
+        return px4_returned_form(replace(it, frame=frame, mission_type=mtype))
     if mtype == MAV_MISSION_TYPE_RALLY:
         return replace(it, frame=MAV_FRAME_GLOBAL_INT, command=MAV_CMD_NAV_RALLY_POINT,
                        current=0, autocontinue=0, param1=0.0, param2=0.0, param3=0.0,
