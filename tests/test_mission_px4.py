@@ -120,6 +120,7 @@ def test_plan_with_fence_and_rally_round_trip_on_px4(px4_link, tmp_path):
         (True, 400.0),
         (False, 25.0),
     ]
+
     def flat(points):
         return [v for p in points for v in p[:2]]
 
@@ -142,3 +143,53 @@ def test_first_waypoint_beyond_px4_mis_dist_1wp_refused(px4_link, capsys):
     assert "error (refused): the first waypoint (item 2, at 47.3980000, 8.5456000)" in err
     assert "the vehicle's MIS_DIST_1WP is 900 m, so PX4 would refuse to fly it" in err
     assert gcs.count(0) == before  # nothing was sent
+
+
+def test_local_mission_flown_in_auto_mission_at_px4_home(px4_link):
+    """local_hop.yaml (no home of its own) uploaded, then flown by PX4 in AUTO.MISSION: the
+    vehicle flies 4 m east of ITS home and lands; times on PX4's clock (time_boot_ms)."""
+    px4, url, gcs = px4_link
+    lat0, lon0, _ = gcs.home()
+    hop = MISSIONS / "local_hop.yaml"
+    assert _mission("upload", str(hop), "--connect", url, "--timeout", "30") == 0
+    m = gcs.m
+    sysid = gcs.sysid
+
+    def command(cmd, *p):
+        for _ in range(10):
+            m.mav.command_long_send(sysid, 1, cmd, 0, *p, *[0.0] * (7 - len(p)))
+            ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
+            if ack is not None and ack.command == cmd:
+                return ack.result
+        return None
+
+    assert command(400, 1.0) == 0, px4.console()[-3000:]  # arm
+    assert command(300, 0.0, 0.0) == 0  # MISSION_START (AUTO.MISSION)
+    t_start = None
+    east_max, up_max, landed_at, t_end, north_at_goal = 0.0, 0.0, None, None, None
+    deadline = time.monotonic() + 150.0  # wall-clock cap only
+    while time.monotonic() < deadline:
+        msg = m.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"], blocking=True, timeout=1.0)
+        if msg is None:
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            if msg.get_srcSystem() == sysid and t_start is not None and up_max > 2.0:
+                if not msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                    break  # landed and disarmed
+            continue
+        if t_start is None:
+            t_start = msg.time_boot_ms
+        n, e, _ = frames.geodetic_to_ned(msg.lat / 1e7, msg.lon / 1e7, 0.0, lat0, lon0, 0.0)
+        up = msg.relative_alt / 1e3
+        east_max, up_max = max(east_max, e), max(up_max, up)
+        if e > 3.5 and up > 2.5:
+            north_at_goal = n
+        landed_at = (e, n, up)
+        t_end = msg.time_boot_ms
+    assert t_start is not None and t_end is not None
+    assert up_max == pytest.approx(3.0, abs=0.6)
+    assert east_max == pytest.approx(4.0, abs=0.7)  # 4 m east of PX4's own home
+    assert north_at_goal is not None and abs(north_at_goal) < 0.7
+    e, n, up = landed_at
+    assert math.hypot(e - 4.0, n) < 1.0 and up < 0.5  # landed at the hop's end
+    assert (t_end - t_start) / 1e3 < 120.0  # on PX4's clock
