@@ -60,7 +60,7 @@ PX4 behaviour reproduced:
   ACK(UNSUPPORTED); DO_SET_ROI / NAV_ROI with a mode the frame does not allow:
   ACK(INVALID_PARAM1); any other frame (local, terrain 10 / 11, ...):
   ACK(UNSUPPORTED_FRAME); each aborts the upload and keeps the old list;
-* stricter than PX4 (documented in ``docs/virtual-pixhawk.md``): a navigation item with
+* stricter than PX4 (documented in ``docs/missions.md``): a navigation item with
   a NaN altitude gets ACK(INVALID_PARAM7) and one with latitude / longitude out of range
   ACK(INVALID_PARAM5_X / 6_Y); PX4 accepts both and then fails its feasibility check.
 """
