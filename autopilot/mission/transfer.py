@@ -439,9 +439,8 @@ def first_waypoint_problem(
         return None
     for it in items:
         if it.command in _POSITION_COMMANDS and it.frame in (0, 3, 5, 6):
-            n, e, _ = frames.geodetic_to_ned(it.x / 1e7, it.y / 1e7, 0.0, vehicle_home.lat_deg,
-                                             vehicle_home.lon_deg, 0.0)  # fmt: skip
-            d = math.hypot(n, e)
+            d = _great_circle_m(it.x / 1e7, it.y / 1e7, vehicle_home.lat_deg,
+                                vehicle_home.lon_deg)  # fmt: skip
             if it.command == _NAV_TAKEOFF and d < 1.0:
                 # our own takeoff is placed at the vehicle's home (the YAML takeoff has no
                 # horizontal position): PX4's check would pass trivially, so it applies to
@@ -456,6 +455,14 @@ def first_waypoint_problem(
                 "so PX4 would refuse to fly it: plan the mission where the vehicle is"
             )
     return None
+
+
+def _great_circle_m(lat0: float, lon0: float, lat1: float, lon1: float) -> float:
+    """Great-circle distance [m] (haversine, PX4's ``get_distance_to_next_waypoint``)."""
+    p0, p1 = math.radians(lat0), math.radians(lat1)
+    dp, dl = p1 - p0, math.radians(lon1 - lon0)
+    a = math.sin(dp / 2) ** 2 + math.cos(p0) * math.cos(p1) * math.sin(dl / 2) ** 2
+    return 2.0 * frames.EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))
 
 
 def _fence_diffs(a: tuple[MissionItemInt, ...], b: tuple[MissionItemInt, ...]) -> list[str]:
