@@ -129,3 +129,16 @@ def test_fence_and_rally_upload_download_clear(tmp_path, capsys):
         assert len(vehicle.server.items) == 17
         assert cli_main(["mission", "clear", "--type", "all", "--connect", url]) == 0
         assert vehicle.server.items == vehicle.server.rally_items == ()
+
+
+def test_null_home_altitude_takes_the_vehicle_home_altitude(tmp_path, capsys):
+    yaml_path = tmp_path / "null_alt.yaml"
+    yaml_path.write_text(plan_file_to_yaml(PLANS / "null_home_altitude.plan"))
+    assert load_mission(yaml_path).home.alt_m is None
+    port = free_udp_port()
+    with MissionTestVehicle(port, home=MONTREAL) as vehicle:
+        rc = cli_main(["mission", "upload", str(yaml_path), "--connect",
+                       f"udpin://127.0.0.1:{port}", "--timeout", "20"])  # fmt: skip
+        assert rc == 0 and len(vehicle.server.items) == 4
+    err = capsys.readouterr().err
+    assert "mission home altitude is null: using the vehicle's 32.60 m AMSL" in err

@@ -508,6 +508,8 @@ async def upload_and_verify(
         with contextlib.suppress(TransferError):
             vehicle_home = await link.home(timeout_s=HOME_WAIT_S)
     max_dist = await link.param_float("MIS_DIST_1WP")
+    if max_dist is None:
+        log("the vehicle has no MIS_DIST_1WP parameter: first-waypoint distance not checked")
     problem = first_waypoint_problem(items, vehicle_home, max_dist)
     if problem is not None:
         raise TransferError("refused", problem)
