@@ -623,7 +623,50 @@ CASES = {
             ),
         ],
     ),
-}
+    # fences, rally points and pass-through commands (issue 13)
+    "fence_polygon_two_points.yaml": (
+        False,
+        [
+            (6, 33, "geofence.polygons[0].points", "expected at least 3 entries"),
+            (8, 19, "geofence.circles[0].inclusion", "expected true or false, got str 'maybe'"),
+        ],
+    ),
+    "fence_empty.yaml": (
+        False,
+        [
+            (4, 11, "geofence", "an empty geofence; expected at least one of max_altitude_m, "
+             "radius_m, box, polygons, circles"),
+        ],
+    ),
+    "waypoint_in_exclusion_circle.yaml": (
+        False,
+        [
+            (11, 22, "items[1].goto.position",
+             "waypoint inside exclusion fence geofence.circles[0]"),
+            (12, 22, "items[2].goto.position",
+             "waypoint outside every inclusion fence (geofence.polygons / geofence.circles)"),
+        ],
+    ),
+    "bad_command_items.yaml": (
+        False,
+        [
+            (7, 19, "items[1].command.id",
+             "expected one of 93, 195, 197, 201, 203, 206, 211, 214, 2000, 2001, got 31000"),
+            (8, 32, "items[2].command.params[0]",
+             "NAV_DELAY (93): a delay [s] >= 0 is required; the time-of-day form "
+             "(param1 = -1) is not supported"),
+            (9, 33, "items[3].command.params[0]",
+             "DO_SET_ROI (201): ROI mode 7.0; expected 0 (none), 1 (next waypoint), "
+             "2 (waypoint index) or 3 (location)"),
+            (10, 45, "items[4].command.params[4]", "latitude 95 deg, expected within [-90, 90]"),
+            (11, 32, "items[5].command.params", "expected a list of 7, got 3"),
+        ],
+    ),
+    "rally_below_home.yaml": (
+        False,
+        [(6, 5, "rally[1]", "altitude -3 m is below home; expected at least 0 m")],
+    ),
+}  # fmt: skip
 
 
 def test_at_least_30_bad_files_all_covered():

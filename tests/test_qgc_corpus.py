@@ -110,6 +110,7 @@ def test_survey_pass_through_and_fences():
     assert [it.param1 for it in fence] == [4.0] * 4 + [3.0] * 3 + [400.0, 25.0]
     assert all(it.mission_type == 1 for it in fence)
     polys, circles = items_to_fence(fence)
+
     def r7(v):  # MAVLink carries 1e-7 deg
         return [round(x, 7) for x in v]
 
