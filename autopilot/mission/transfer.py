@@ -560,13 +560,16 @@ async def download_mission(
         raise TransferError("error", f"cannot convert the downloaded mission: {exc}") from exc
     if frame != "global" or not ({MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY} & set(types)):
         return m
-    fence = rally = ()
-    if MAV_MISSION_TYPE_FENCE in types:
-        fence = await _retry(lambda: link.download(MAV_MISSION_TYPE_FENCE), attempts, log,
-                             "fence download")  # fmt: skip
-    if MAV_MISSION_TYPE_RALLY in types:
-        rally = await _retry(lambda: link.download(MAV_MISSION_TYPE_RALLY), attempts, log,
-                             "rally download")  # fmt: skip
+    got: dict[int, tuple[MissionItemInt, ...]] = {}
+    for t in (MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY):
+        if t not in types:
+            continue
+        name = MISSION_TYPE_NAMES[t]
+        try:
+            got[t] = await _retry(lambda t=t: link.download(t), attempts, log, f"{name} download")
+        except TransferError as exc:  # e.g. a vehicle without fences: the mission still counts
+            log(f"warning: {exc}; the YAML has no {name}")
+    fence, rally = got.get(MAV_MISSION_TYPE_FENCE, ()), got.get(MAV_MISSION_TYPE_RALLY, ())
     try:
         polys, circles = items_to_fence(fence)
         points = items_to_rally(rally)
