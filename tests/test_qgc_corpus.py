@@ -137,3 +137,47 @@ def test_cli_import_prints_located_error(capsys):
     assert cli_main(["mission", "import", str(DIR / "terrain_frame.plan")]) == 1
     err = capsys.readouterr().err
     assert "terrain_frame.plan:62:26: mission.items[2].frame: item 2 (NAV_WAYPOINT 16)" in err
+
+
+LOCAL_FENCED = """
+version: 1
+name: local_fenced
+frame: local_enu
+home: {lat_deg: 45.4671, lon_deg: -73.7578, alt_m: 32.6}
+geofence:
+  max_altitude_m: 10
+  polygons:
+    - {inclusion: true, points: [[-20, -20], [20, -20], [20, 20], [-20, 20]]}
+  circles:
+    - {inclusion: false, center: [10, 0], radius_m: 3}
+rally:
+  - [0, 15, 5]
+items:
+  - takeoff: {altitude_m: 2.0}
+  - goto: {position: [0, 10, 2]}
+  - land
+"""
+
+
+def test_local_frame_fences_and_rally_placed_around_home():
+    from autopilot import frames as F
+    from autopilot.mission.schema import Home
+
+    m = load_mission_text(LOCAL_FENCED, "local_fenced.yaml")
+    elsewhere = Home(47.397742, 8.545594, 488.0)  # e.g. the vehicle's home at upload
+    for home in (m.home, elsewhere):
+        fence = fence_to_items(m, home=home)
+        ne = [F.geodetic_to_ned(it.x / 1e7, it.y / 1e7, 0.0, home.lat_deg, home.lon_deg, 0.0)
+              for it in fence]  # fmt: skip
+        assert [(round(e, 1), round(n, 1)) for n, e, _ in ne] == [
+            (-20, -20), (20, -20), (20, 20), (-20, 20), (10, 0)]  # fmt: skip
+        (r,) = rally_to_items(m, home=home)
+        n, e, _ = F.geodetic_to_ned(r.x / 1e7, r.y / 1e7, 0.0, home.lat_deg, home.lon_deg, 0.0)
+        assert (round(e, 1), round(n, 1), r.z) == (0.0, 15.0, 5.0)
+    # export -> import: the same areas, now in latitude / longitude
+    back = load_mission_text(plan_text_to_yaml(mission_to_plan_json(m), "x.plan"), "x")
+    assert [p.inclusion for p in back.geofence.polygons] == [True]
+    assert back.geofence.circles[0].radius_m == 3.0 and not back.geofence.circles[0].inclusion
+    assert len(back.rally) == 1 and back.rally[0][2] == 5.0
+    with pytest.raises(ConfigError, match="waypoint inside exclusion fence"):
+        load_mission_text(LOCAL_FENCED.replace("[0, 10, 2]", "[10, 1, 2]"), "bad.yaml")
