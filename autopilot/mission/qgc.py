@@ -537,7 +537,15 @@ class _Importer:
             if 0 <= k < len(self.origins):
                 seq = self.origins[k]
                 path = self.item_paths[seq]
-                msg = f"item {seq} ({_cmd_name(self.item_cmds[seq])}): {msg}"
+                mp = re.search(r"\.params\[(\d)\]$", issue.key_path)
+                if mp:  # a command's param: point at it
+                    path = (*path, "params", int(mp.group(1)))
+                elif issue.key_path.endswith((".position", ".altitude_m", ".to")):
+                    path = (*path, "params", 6 if issue.key_path.endswith("altitude_m") else 4)
+                cmd = self.item_cmds[seq]
+                named = f"{PASS_THROUGH.get(cmd, '')} ({cmd}): " if isinstance(cmd, int) else ""
+                msg = msg.removeprefix(named) if named else msg  # named once, in front
+                msg = f"item {seq} ({_cmd_name(cmd)}): {msg}"
         elif section == "geofence" and sub in ("polygons", "circles"):
             k = issue.line - first[f"geofence.{sub}"] - 1
             if 0 <= k < len(self.fence_paths[sub]):

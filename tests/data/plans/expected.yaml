@@ -34,7 +34,7 @@ legacy_mission_file.plan:
   ok: false
 nav_delay_time_of_day.plan:
   errors:
-  - 'nav_delay_time_of_day.plan:39:13: mission.items[1]: item 1 (NAV_DELAY 93): NAV_DELAY (93): a delay [s] >= 0 is required; the time-of-day form (param1 = -1) is not supported'
+  - 'nav_delay_time_of_day.plan:45:21: mission.items[1].params[0]: item 1 (NAV_DELAY 93): a delay [s] >= 0 is required; the time-of-day form (param1 = -1) is not supported'
   ok: false
 null_home_altitude.plan:
   circles: 0
@@ -83,9 +83,9 @@ unsupported_command.plan:
   ok: false
 waypoint_in_exclusion.plan:
   errors:
-  - 'waypoint_in_exclusion.plan:103:13: mission.items[1]: item 1 (NAV_WAYPOINT 16): waypoint inside exclusion fence geofence.circles[1]'
+  - 'waypoint_in_exclusion.plan:113:21: mission.items[1].params[4]: item 1 (NAV_WAYPOINT 16): waypoint inside exclusion fence geofence.circles[1]'
   ok: false
 waypoint_outside_inclusion.plan:
   errors:
-  - 'waypoint_outside_inclusion.plan:103:13: mission.items[1]: item 1 (NAV_WAYPOINT 16): waypoint outside every inclusion fence (geofence.polygons / geofence.circles)'
+  - 'waypoint_outside_inclusion.plan:113:21: mission.items[1].params[4]: item 1 (NAV_WAYPOINT 16): waypoint outside every inclusion fence (geofence.polygons / geofence.circles)'
   ok: false
