@@ -348,6 +348,7 @@ def test_vehicle_clock_back_mid_flight_is_a_failsafe():
     the mission start, so no 'before the start' check can catch it): LOITER, exit 1; the
     mission reference never restarts (every setpoint after the jump is the level hover)
     and the vehicle does not sink."""
+
     def jump(v):
         v.clock_offset_s, v.alt_at_jump = -2.0, v.alt_m
 
