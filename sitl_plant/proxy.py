@@ -213,6 +213,8 @@ class UdpFaultProxy:
         self.vehicle_time_s: float | None = None
         self.strangers = 0  # datagrams on the back socket from anyone but `to`
         self.passed_before_clock = 0
+        #: False passes everything unchanged (a test may switch the faults on mid-flight)
+        self.faults_enabled = True
         self._heap: list[tuple[float, int, str, bytes]] = []
         self._seq = itertools.count()
         self._garbage_t: dict[str, float | None] = {UP: None, DOWN: None}
@@ -260,8 +262,8 @@ class UdpFaultProxy:
         t_mono = time.monotonic()
         self._tap(direction, data, t_mono)
         now = self.now()
-        if now is None:
-            self.passed_before_clock += 1
+        if now is None or not self.faults_enabled:
+            self.passed_before_clock += now is None
             self._send(direction, data)
             return
         for at, d in self.models[direction].schedule(now, data):
@@ -271,7 +273,7 @@ class UdpFaultProxy:
         for direction, model in self.models.items():
             t0 = self._garbage_t[direction]
             self._garbage_t[direction] = now
-            if t0 is not None:
+            if t0 is not None and self.faults_enabled:
                 for at, d in model.garbage(t0, now):
                     heapq.heappush(self._heap, (at, next(self._seq), direction, d))
 

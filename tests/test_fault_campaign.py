@@ -19,14 +19,25 @@ back. Each case applies one fault to both directions with a fixed seed:
 Every SET_ATTITUDE_TARGET crossing the proxy is checked: finite, |q| = 1 +- 1e-3, thrust in
 [0, 1], roll and pitch within the daemon's tilt limit (12 deg).
 
-**Clocks.** The vehicle runs free (PX4-like: no `--lockstep-offboard`) at `--speed 4`, and
+**Clocks.** The vehicle runs free (PX4-like: no `--lockstep-offboard`) at `--speed 2`, and
 the proxy counts its delays on the vehicle clock (the `time_boot_ms` of the telemetry
 crossing it). A 50 ms delay is then 50 ms of the vehicle's time whatever the machine's
 load, as PX4's own timeouts and the plant's physics count it; a wall-clock delay would
-mean 200 ms of vehicle time at 4x, and less on a loaded machine that slows the vehicle
+mean 100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle
 down. `--lockstep-offboard` is not used: it holds the vehicle's clock until the answer
 arrives, which hides every delay and turns each lost datagram into a 0.5 s stall. Every
 assertion is on the vehicle's clock; wall-clock limits are generous caps only.
+
+At 2x, one second of PX4's offboard-loss timeout (COM_OF_LOSS_T, vehicle time) is half a
+second of wall time: on a loaded machine, a daemon (or proxy) descheduled for 0.5 s would
+trip it, which a real-time vehicle would not see. The vehicle's COM_OF_LOSS_T is
+therefore scaled by the speed (2 s), which keeps PX4's one second of *wall-time*
+tolerance; the daemon's own timeouts count wall time and are unchanged. The largest gap
+between setpoints (vehicle time) is reported for every case. A free-running vehicle is
+not load-proof: a daemon descheduled for h seconds of wall time leaves the vehicle on its
+last setpoint for 2h seconds of its time (a real vehicle: h), so the metrics of a flight
+on a very loaded machine move a little; `--lockstep-offboard` would remove that, but it
+cannot model a delay or a loss (above).
 """
 
 from __future__ import annotations
@@ -50,7 +61,7 @@ from sitl_plant.proxy import UdpFaultProxy
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 MISSION = REPO / "tests" / "data" / "fault_step.yaml"
-SPEED = 4.0  # vehicle time / wall time, at most (slower on a loaded machine)
+SPEED = 2.0  # vehicle time / wall time, at most (slower on a loaded machine)
 FENCE_ALT_M, FENCE_RADIUS_M = 5.0, 5.0  # tests/data/fault_step.yaml's geofence
 TILT_MAX_DEG = 12.0  # config/quad_thesis.yaml limits.tilt_max_deg
 LOITER, LAND = px4_custom_mode("AUTO.LOITER"), px4_custom_mode("AUTO.LAND")
@@ -73,6 +84,19 @@ class Flight:
     heartbeats: list[tuple[float, int, int]] = field(default_factory=list)
     #: (vehicle t [s], custom_mode) of every DO_SET_MODE the daemon sent
     mode_requests: list[tuple[float, int]] = field(default_factory=list)
+    #: vehicle time [s] the faults were switched on (None: from the start)
+    onset_s: float | None = None
+
+    @property
+    def max_setpoint_gap_s(self) -> float:
+        """Largest interval between setpoints [s of vehicle time] while armed in OFFBOARD."""
+        on = [t for t, b, m in self.heartbeats if b & 128 and m == OFFBOARD]
+        if not on:
+            return math.nan
+        ts = [
+            r[1] for r in self.report["setpoints_t"] if r[1] is not None and on[0] <= r[1] <= on[-1]
+        ]
+        return max((b - a for a, b in zip(ts, ts[1:], strict=False)), default=math.nan)
 
     @property
     def summary(self) -> dict:
@@ -85,13 +109,20 @@ class Flight:
         return f"rc={self.rc}: {self.summary.get('message')}\n{self.stderr[-2500:]}"
 
 
-def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flight:
-    """Start the vehicle, the proxy and `autopilot fly`; return what happened."""
+def fly_through_proxy(
+    log_dir: Path, faults: ProxyFaults, seed: int = 1, onset_alt_m: float | None = None
+) -> Flight:
+    """Start the vehicle, the proxy and `autopilot fly`; return what happened.
+
+    ``onset_alt_m``: the faults start once the vehicle, armed in OFFBOARD, first reports
+    this altitude [m] (None: from the start).
+    """
     p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = UdpFaultProxy(
         ("127.0.0.1", p_front), ("127.0.0.1", p_daemon), faults, seed=seed, clock="vehicle",
         tilt_max_deg=TILT_MAX_DEG,
     )  # fmt: skip
+    proxy.faults_enabled = onset_alt_m is None
     flight = Flight(0, "", "", {}, 0.0)
 
     def listen(direction, msg, t_vehicle, _t_mono):
@@ -99,6 +130,15 @@ def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flig
         if direction == "down" and msg.get_srcComponent() == 1:
             if t == "LOCAL_POSITION_NED":
                 flight.positions.append((msg.time_boot_ms * 1e-3, msg.y, msg.x, -msg.z))
+                if (
+                    not proxy.faults_enabled
+                    and flight.heartbeats
+                    and flight.heartbeats[-1][1] & 128
+                    and flight.heartbeats[-1][2] == OFFBOARD
+                    and -msg.z >= onset_alt_m
+                ):
+                    proxy.faults_enabled = True
+                    flight.onset_s = msg.time_boot_ms * 1e-3
             elif t == "HEARTBEAT":
                 flight.heartbeats.append((t_vehicle or 0.0, msg.base_mode, msg.custom_mode))
         elif direction == "up" and t == "COMMAND_LONG" and msg.command == 176:
@@ -109,6 +149,9 @@ def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flig
     proxy.start()
     sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
     sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
+    params = log_dir.parent / f"{log_dir.name}-params.json"
+    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
+    sitl_cmd += ["--params-file", str(params)]
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json", "--log", str(log_dir),
@@ -133,6 +176,7 @@ def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flig
     flight.rc, flight.stdout, flight.stderr = fly.returncode, fly.stdout, fly.stderr
     flight.wall_s = time.monotonic() - t0
     flight.report = proxy.report()
+    flight.report["setpoints_t"] = proxy.tap.records
     return flight
 
 
@@ -165,15 +209,16 @@ def _line(name: str, f: Flight) -> str:
     st = f.report["stats"]
     return (
         f"[campaign] {name}: exit {f.rc} ({s.get('message')}); {sp['checked']} setpoints, "
-        f"{sp['violations']} bad, max tilt {sp['max_tilt_deg']}; up {st['up']} down "
-        f"{st['down']}; {fig}; wall {f.wall_s:.1f} s"
+        f"{sp['violations']} bad, max tilt {sp['max_tilt_deg']}, max gap "
+        f"{f.max_setpoint_gap_s:.3f} s; onset {f.onset_s}; up {st['up']} down {st['down']}; "
+        f"{fig}; vehicle {f.report['vehicle_time_s']} s, wall {f.wall_s:.1f} s"
     )
 
 
-def _check_every_setpoint(f: Flight) -> None:
+def _check_every_setpoint(f: Flight, min_checked: int = 300) -> None:
     sp = f.report["setpoints"]
     assert f.report["error"] is None, f.report["error"]
-    assert sp["checked"] > 300, sp  # the stream did cross the proxy
+    assert sp["checked"] > min_checked, sp  # the stream did cross the proxy
     assert sp["violations"] == 0, sp["first_violations"]
 
 
@@ -259,19 +304,40 @@ def test_faulty_link_flight_completes(name, tmp_path):
         assert st["down"]["garbage"] > 20 * f.report["vehicle_time_s"] * 0.5
 
 
-def test_200ms_delay_latency_guard_hands_over_before_any_fence_breach(tmp_path):
-    """400 ms round trip destabilises the height loop; the daemon must see the telemetry
-    age on the vehicle clock and hand the vehicle over (LOITER/LAND) before the fence."""
-    f = fly_through_proxy(tmp_path / "log", CASES["delay200"])
-    print(_line("delay200", f))
-    _check_every_setpoint(f)
-    _ended_safe(f)
-    assert f.rc not in (0, 8), f.why()  # neither flown through nor a fence landing
+def _handed_over_before_fence(f: Flight) -> None:
+    """The latency guard acted: exit neither 0 nor 8 (fence), a message naming the latency;
+    if the vehicle was flying, a LOITER/LAND request before any position outside the fence."""
+    assert f.rc not in (0, 8), f.why()
     assert "latency" in str(f.summary.get("message")).lower(), f.why()
     armed_offboard = [t for t, b, m in f.heartbeats if b & 128 and m == OFFBOARD]
-    assert armed_offboard, "the flight never started"
+    if not armed_offboard:
+        return  # refused before take-off: nothing to breach
     t_start = armed_offboard[0]
     handover = [t for t, m in f.mode_requests if m in (LOITER, LAND) and t >= t_start]
     assert handover, f"no LOITER/LAND request: {f.why()}"
     breach = [p[0] for p in f.positions if p[0] >= t_start and _outside_fence(p)]
     assert not breach or handover[0] < breach[0], (handover[0], breach[:3])
+
+
+def test_200ms_delay_from_the_start_is_refused_or_handed_over_before_the_fence(tmp_path):
+    """GIVEN 200 ms each way (400 ms round trip) from the first datagram THEN the daemon's
+    latency guard, on the vehicle clock, refuses the flight or hands the vehicle over
+    before the fence."""
+    f = fly_through_proxy(tmp_path / "log", CASES["delay200"])
+    print(_line("delay200", f))
+    _check_every_setpoint(f, min_checked=50)
+    _ended_safe(f)
+    _handed_over_before_fence(f)
+
+
+def test_200ms_delay_in_flight_latency_guard_hands_over_before_any_fence_breach(tmp_path):
+    """GIVEN 200 ms each way switched on in flight (at 1.5 m, climbing to 2 m) THEN the
+    height loop destabilises, and the latency guard hands the vehicle to LOITER/LAND
+    before any fence breach (without the guard: a fence landing, exit 8)."""
+    f = fly_through_proxy(tmp_path / "log", CASES["delay200"], onset_alt_m=1.5)
+    print(_line("delay200-inflight", f))
+    assert f.onset_s is not None, f.why()
+    _check_every_setpoint(f)
+    _ended_safe(f)
+    _handed_over_before_fence(f)
+    assert [t for t, b, m in f.heartbeats if b & 128 and m == OFFBOARD], "never flew"
