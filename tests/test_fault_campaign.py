@@ -78,6 +78,7 @@ class Flight:
     stderr: str
     report: dict
     wall_s: float
+    log_dir: Path
     #: (vehicle t [s], e, n, u [m]) of every LOCAL_POSITION_NED the vehicle sent
     positions: list[tuple[float, float, float, float]] = field(default_factory=list)
     #: (vehicle t [s], base_mode, custom_mode) of the vehicle's heartbeats
@@ -110,12 +111,16 @@ class Flight:
 
 
 def fly_through_proxy(
-    log_dir: Path, faults: ProxyFaults, seed: int = 1, onset_alt_m: float | None = None
+    log_dir: Path,
+    faults: ProxyFaults,
+    seed: int = 1,
+    onset_alt_m: float | None = None,
+    fly_args: tuple[str, ...] = (),
 ) -> Flight:
     """Start the vehicle, the proxy and `autopilot fly`; return what happened.
 
     ``onset_alt_m``: the faults start once the vehicle, armed in OFFBOARD, first reports
-    this altitude [m] (None: from the start).
+    this altitude [m] (None: from the start). ``fly_args``: more `autopilot fly` options.
     """
     p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = UdpFaultProxy(
@@ -123,7 +128,7 @@ def fly_through_proxy(
         tilt_max_deg=TILT_MAX_DEG,
     )  # fmt: skip
     proxy.faults_enabled = onset_alt_m is None
-    flight = Flight(0, "", "", {}, 0.0)
+    flight = Flight(0, "", "", {}, 0.0, log_dir)
 
     def listen(direction, msg, t_vehicle, _t_mono):
         t = msg.get_type()
@@ -155,6 +160,7 @@ def fly_through_proxy(
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json", "--log", str(log_dir),
+        *fly_args,
     ]  # fmt: skip
     t0 = time.monotonic()
     with open(log_dir.parent / f"{log_dir.name}-sitl.log", "w") as sl:
@@ -212,6 +218,7 @@ def _line(name: str, f: Flight) -> str:
         f"{sp['violations']} bad, max tilt {sp['max_tilt_deg']}, max gap "
         f"{f.max_setpoint_gap_s:.3f} s; onset {f.onset_s}; up {st['up']} down {st['down']}; "
         f"{fig}; vehicle {f.report['vehicle_time_s']} s, wall {f.wall_s:.1f} s"
+        + ("; STALLED by the machine" if machine_stalled(f) else "")
     )
 
 
@@ -235,9 +242,29 @@ def _ended_safe(f: Flight) -> None:
     assert not armed or mode in (LOITER, LAND), (base, mode)
 
 
+def machine_stalled(f: Flight) -> bool:
+    """True when the daemon saw its telemetry go stale (0.3 s of wall time without any).
+
+    The vehicle sends about 300 datagrams per second of its time; not even 30 % loss
+    drops 0.3 s of them in a row (p ~ 0.3^90), so a stale spell means that the machine
+    stopped the proxy or the daemon, not that the link did: the flight then measures the
+    machine's load, not the faults."""
+    events = f.log_dir / "events.txt"
+    return events.exists() and "telemetry stale" in events.read_text()
+
+
+def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
+    """A flight whose metrics are compared: flown again, once, if the machine stalled it."""
+    f = fly_through_proxy(log_dir, faults)
+    if machine_stalled(f):
+        print(f"[campaign] {log_dir}: the machine stalled the flight (telemetry stale); again")
+        f = fly_through_proxy(log_dir.with_name(log_dir.name + "-again"), faults)
+    return f
+
+
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory) -> Flight:
-    f = fly_through_proxy(tmp_path_factory.mktemp("clean") / "log", ProxyFaults())
+    f = fly_metrics_flight(tmp_path_factory.mktemp("clean") / "log", ProxyFaults())
     print(_line("clean", f))
     return f
 
@@ -272,7 +299,7 @@ def _metrics_close(flight: dict, base: dict) -> list[str]:
 
 @pytest.mark.parametrize("name", ["loss10", "loss30"])
 def test_packet_loss_flight_completes_within_15_percent_of_clean(name, clean, tmp_path):
-    f = fly_through_proxy(tmp_path / "log", CASES[name])
+    f = fly_metrics_flight(tmp_path / "log", CASES[name])
     print(_line(name, f))
     _check_every_setpoint(f)
     _ended_safe(f)
