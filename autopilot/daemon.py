@@ -501,9 +501,11 @@ class Daemon:
                 prev_mode = self.sm.mode
                 if src == self.cfg.sysid and prev_mode and rec.mode != prev_mode:
                     self._event(f"vehicle mode {prev_mode} -> {rec.mode}")
-                self._do(self.sm.handle(O.HeartbeatSeen(now, rec)))
+                actions = self.sm.handle(O.HeartbeatSeen(now, rec))
                 if not self.ident.locked and self.sm.vehicle is not None:
+                    # lock first, so that the handshake's requests go to this address only
                     self._lock_link(getattr(msg, "_src_addr", None), rec)
+                self._do(actions)
             return False
         if verdict is LinkVerdict.OTHER_IDS or src != self.cfg.sysid:
             return False

@@ -5,6 +5,7 @@ No clocks, sockets or logging: times are arguments. The daemon builds an
 returned :class:`Decision` says whether to keep flying, hold level at hover thrust, or
 hand the vehicle back (LOITER / LAND) with an exit code. The checks, in priority order:
 
+(none once handed back for the landing: PX4 flies the descent)
 1. link: sends failing for longer than ``send_fail_abort_s`` (serial cable pulled);
 2. stale telemetry: older than ``stale_abort_s`` -> ``link_loss_mode``, stop streaming;
    older than ``stale_hold_s`` -> hold level at hover thrust;
@@ -440,6 +441,8 @@ class Supervisor:
                 Verdict.ABORT, reason, code, self.safe_mode(mode, ob.altitude_m), stream, land
             )
 
+        if ob.phase is Phase.LANDING:
+            return Decision()  # handed back: PX4 flies the descent (LinkDead ends the wait)
         # 1. the link itself
         if ob.send_failing_since_s is not None and t_s - ob.send_failing_since_s > (
             c.send_fail_abort_s
@@ -450,8 +453,6 @@ class Supervisor:
                 c.link_loss_mode,
                 Stream.OFF,
             )
-        if ob.phase is Phase.LANDING:
-            return Decision()  # PX4 flies the descent; only the link matters now
         # 2. stale telemetry
         if ob.telemetry_ready:
             age = ob.telemetry_age_s

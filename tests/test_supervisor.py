@@ -186,10 +186,12 @@ def test_other_phases_are_not_supervised(phase):
     assert d.verdict is Verdict.FLY
 
 
-def test_send_failure_aborts_after_its_limit_even_while_landing():
+def test_send_failure_aborts_after_its_limit_but_not_once_handed_back():
     s = Supervisor()
     assert s.update(1.2, ob(send_failing_since_s=1.0)).verdict is Verdict.FLY
     d = s.update(1.31, ob(phase=Phase.LANDING, send_failing_since_s=1.0))
+    assert d.verdict is Verdict.FLY  # AUTO.LAND already has the vehicle
+    d = s.update(1.31, ob(send_failing_since_s=1.0))
     assert d.verdict is Verdict.ABORT and d.code == ExitCode.LINK_LOST and d.stream is Stream.OFF
 
 
