@@ -19,14 +19,25 @@ back. Each case applies one fault to both directions with a fixed seed:
 Every SET_ATTITUDE_TARGET crossing the proxy is checked: finite, |q| = 1 +- 1e-3, thrust in
 [0, 1], roll and pitch within the daemon's tilt limit (12 deg).
 
-**Clocks.** The vehicle runs free (PX4-like: no `--lockstep-offboard`) at `--speed 4`, and
+**Clocks.** The vehicle runs free (PX4-like: no `--lockstep-offboard`) at `--speed 2`, and
 the proxy counts its delays on the vehicle clock (the `time_boot_ms` of the telemetry
 crossing it). A 50 ms delay is then 50 ms of the vehicle's time whatever the machine's
 load, as PX4's own timeouts and the plant's physics count it; a wall-clock delay would
-mean 200 ms of vehicle time at 4x, and less on a loaded machine that slows the vehicle
+mean 100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle
 down. `--lockstep-offboard` is not used: it holds the vehicle's clock until the answer
 arrives, which hides every delay and turns each lost datagram into a 0.5 s stall. Every
 assertion is on the vehicle's clock; wall-clock limits are generous caps only.
+
+At 2x, one second of PX4's offboard-loss timeout (COM_OF_LOSS_T, vehicle time) is half a
+second of wall time: on a loaded machine, a daemon (or proxy) descheduled for 0.5 s would
+trip it, which a real-time vehicle would not see. The vehicle's COM_OF_LOSS_T is
+therefore scaled by the speed (2 s), which keeps PX4's one second of *wall-time*
+tolerance; the daemon's own timeouts count wall time and are unchanged. The largest gap
+between setpoints (vehicle time) is reported for every case. A free-running vehicle is
+not load-proof: a daemon descheduled for h seconds of wall time leaves the vehicle on its
+last setpoint for 2h seconds of its time (a real vehicle: h), so the metrics of a flight
+on a very loaded machine move a little; `--lockstep-offboard` would remove that, but it
+cannot model a delay or a loss (above).
 """
 
 from __future__ import annotations
@@ -50,7 +61,7 @@ from sitl_plant.proxy import UdpFaultProxy
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 MISSION = REPO / "tests" / "data" / "fault_step.yaml"
-SPEED = 4.0  # vehicle time / wall time, at most (slower on a loaded machine)
+SPEED = 2.0  # vehicle time / wall time, at most (slower on a loaded machine)
 FENCE_ALT_M, FENCE_RADIUS_M = 5.0, 5.0  # tests/data/fault_step.yaml's geofence
 TILT_MAX_DEG = 12.0  # config/quad_thesis.yaml limits.tilt_max_deg
 LOITER, LAND = px4_custom_mode("AUTO.LOITER"), px4_custom_mode("AUTO.LAND")
@@ -67,12 +78,26 @@ class Flight:
     stderr: str
     report: dict
     wall_s: float
+    log_dir: Path
     #: (vehicle t [s], e, n, u [m]) of every LOCAL_POSITION_NED the vehicle sent
     positions: list[tuple[float, float, float, float]] = field(default_factory=list)
     #: (vehicle t [s], base_mode, custom_mode) of the vehicle's heartbeats
     heartbeats: list[tuple[float, int, int]] = field(default_factory=list)
     #: (vehicle t [s], custom_mode) of every DO_SET_MODE the daemon sent
     mode_requests: list[tuple[float, int]] = field(default_factory=list)
+    #: vehicle time [s] the faults were switched on (None: from the start)
+    onset_s: float | None = None
+
+    @property
+    def max_setpoint_gap_s(self) -> float:
+        """Largest interval between setpoints [s of vehicle time] while armed in OFFBOARD."""
+        on = [t for t, b, m in self.heartbeats if b & 128 and m == OFFBOARD]
+        if not on:
+            return math.nan
+        ts = [
+            r[1] for r in self.report["setpoints_t"] if r[1] is not None and on[0] <= r[1] <= on[-1]
+        ]
+        return max((b - a for a, b in zip(ts, ts[1:], strict=False)), default=math.nan)
 
     @property
     def summary(self) -> dict:
@@ -85,20 +110,40 @@ class Flight:
         return f"rc={self.rc}: {self.summary.get('message')}\n{self.stderr[-2500:]}"
 
 
-def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flight:
-    """Start the vehicle, the proxy and `autopilot fly`; return what happened."""
+def fly_through_proxy(
+    log_dir: Path,
+    faults: ProxyFaults,
+    seed: int = 1,
+    onset_alt_m: float | None = None,
+    fly_args: tuple[str, ...] = (),
+) -> Flight:
+    """Start the vehicle, the proxy and `autopilot fly`; return what happened.
+
+    ``onset_alt_m``: the faults start once the vehicle, armed in OFFBOARD, first reports
+    this altitude [m] (None: from the start). ``fly_args``: more `autopilot fly` options.
+    """
     p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = UdpFaultProxy(
         ("127.0.0.1", p_front), ("127.0.0.1", p_daemon), faults, seed=seed, clock="vehicle",
         tilt_max_deg=TILT_MAX_DEG,
     )  # fmt: skip
-    flight = Flight(0, "", "", {}, 0.0)
+    proxy.faults_enabled = onset_alt_m is None
+    flight = Flight(0, "", "", {}, 0.0, log_dir)
 
     def listen(direction, msg, t_vehicle, _t_mono):
         t = msg.get_type()
         if direction == "down" and msg.get_srcComponent() == 1:
             if t == "LOCAL_POSITION_NED":
                 flight.positions.append((msg.time_boot_ms * 1e-3, msg.y, msg.x, -msg.z))
+                if (
+                    not proxy.faults_enabled
+                    and flight.heartbeats
+                    and flight.heartbeats[-1][1] & 128
+                    and flight.heartbeats[-1][2] == OFFBOARD
+                    and -msg.z >= onset_alt_m
+                ):
+                    proxy.faults_enabled = True
+                    flight.onset_s = msg.time_boot_ms * 1e-3
             elif t == "HEARTBEAT":
                 flight.heartbeats.append((t_vehicle or 0.0, msg.base_mode, msg.custom_mode))
         elif direction == "up" and t == "COMMAND_LONG" and msg.command == 176:
@@ -109,9 +154,13 @@ def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flig
     proxy.start()
     sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
     sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
+    params = log_dir.parent / f"{log_dir.name}-params.json"
+    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
+    sitl_cmd += ["--params-file", str(params)]
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json", "--log", str(log_dir),
+        *fly_args,
     ]  # fmt: skip
     t0 = time.monotonic()
     with open(log_dir.parent / f"{log_dir.name}-sitl.log", "w") as sl:
@@ -133,6 +182,7 @@ def fly_through_proxy(log_dir: Path, faults: ProxyFaults, seed: int = 1) -> Flig
     flight.rc, flight.stdout, flight.stderr = fly.returncode, fly.stdout, fly.stderr
     flight.wall_s = time.monotonic() - t0
     flight.report = proxy.report()
+    flight.report["setpoints_t"] = proxy.tap.records
     return flight
 
 
@@ -165,15 +215,17 @@ def _line(name: str, f: Flight) -> str:
     st = f.report["stats"]
     return (
         f"[campaign] {name}: exit {f.rc} ({s.get('message')}); {sp['checked']} setpoints, "
-        f"{sp['violations']} bad, max tilt {sp['max_tilt_deg']}; up {st['up']} down "
-        f"{st['down']}; {fig}; wall {f.wall_s:.1f} s"
+        f"{sp['violations']} bad, max tilt {sp['max_tilt_deg']}, max gap "
+        f"{f.max_setpoint_gap_s:.3f} s; onset {f.onset_s}; up {st['up']} down {st['down']}; "
+        f"{fig}; vehicle {f.report['vehicle_time_s']} s, wall {f.wall_s:.1f} s"
+        + ("; STALLED by the machine" if machine_stalled(f) else "")
     )
 
 
-def _check_every_setpoint(f: Flight) -> None:
+def _check_every_setpoint(f: Flight, min_checked: int = 300) -> None:
     sp = f.report["setpoints"]
     assert f.report["error"] is None, f.report["error"]
-    assert sp["checked"] > 300, sp  # the stream did cross the proxy
+    assert sp["checked"] > min_checked, sp  # the stream did cross the proxy
     assert sp["violations"] == 0, sp["first_violations"]
 
 
@@ -190,9 +242,29 @@ def _ended_safe(f: Flight) -> None:
     assert not armed or mode in (LOITER, LAND), (base, mode)
 
 
+def machine_stalled(f: Flight) -> bool:
+    """True when the daemon saw its telemetry go stale (0.3 s of wall time without any).
+
+    The vehicle sends about 300 datagrams per second of its time; not even 30 % loss
+    drops 0.3 s of them in a row (p ~ 0.3^90), so a stale spell means that the machine
+    stopped the proxy or the daemon, not that the link did: the flight then measures the
+    machine's load, not the faults."""
+    events = f.log_dir / "events.txt"
+    return events.exists() and "telemetry stale" in events.read_text()
+
+
+def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
+    """A flight whose metrics are compared: flown again, once, if the machine stalled it."""
+    f = fly_through_proxy(log_dir, faults)
+    if machine_stalled(f):
+        print(f"[campaign] {log_dir}: the machine stalled the flight (telemetry stale); again")
+        f = fly_through_proxy(log_dir.with_name(log_dir.name + "-again"), faults)
+    return f
+
+
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory) -> Flight:
-    f = fly_through_proxy(tmp_path_factory.mktemp("clean") / "log", ProxyFaults())
+    f = fly_metrics_flight(tmp_path_factory.mktemp("clean") / "log", ProxyFaults())
     print(_line("clean", f))
     return f
 
@@ -227,7 +299,7 @@ def _metrics_close(flight: dict, base: dict) -> list[str]:
 
 @pytest.mark.parametrize("name", ["loss10", "loss30"])
 def test_packet_loss_flight_completes_within_15_percent_of_clean(name, clean, tmp_path):
-    f = fly_through_proxy(tmp_path / "log", CASES[name])
+    f = fly_metrics_flight(tmp_path / "log", CASES[name])
     print(_line(name, f))
     _check_every_setpoint(f)
     _ended_safe(f)
@@ -259,19 +331,40 @@ def test_faulty_link_flight_completes(name, tmp_path):
         assert st["down"]["garbage"] > 20 * f.report["vehicle_time_s"] * 0.5
 
 
-def test_200ms_delay_latency_guard_hands_over_before_any_fence_breach(tmp_path):
-    """400 ms round trip destabilises the height loop; the daemon must see the telemetry
-    age on the vehicle clock and hand the vehicle over (LOITER/LAND) before the fence."""
-    f = fly_through_proxy(tmp_path / "log", CASES["delay200"])
-    print(_line("delay200", f))
-    _check_every_setpoint(f)
-    _ended_safe(f)
-    assert f.rc not in (0, 8), f.why()  # neither flown through nor a fence landing
+def _handed_over_before_fence(f: Flight) -> None:
+    """The latency guard acted: exit neither 0 nor 8 (fence), a message naming the latency;
+    if the vehicle was flying, a LOITER/LAND request before any position outside the fence."""
+    assert f.rc not in (0, 8), f.why()
     assert "latency" in str(f.summary.get("message")).lower(), f.why()
     armed_offboard = [t for t, b, m in f.heartbeats if b & 128 and m == OFFBOARD]
-    assert armed_offboard, "the flight never started"
+    if not armed_offboard:
+        return  # refused before take-off: nothing to breach
     t_start = armed_offboard[0]
     handover = [t for t, m in f.mode_requests if m in (LOITER, LAND) and t >= t_start]
     assert handover, f"no LOITER/LAND request: {f.why()}"
     breach = [p[0] for p in f.positions if p[0] >= t_start and _outside_fence(p)]
     assert not breach or handover[0] < breach[0], (handover[0], breach[:3])
+
+
+def test_200ms_delay_from_the_start_is_refused_or_handed_over_before_the_fence(tmp_path):
+    """GIVEN 200 ms each way (400 ms round trip) from the first datagram THEN the daemon's
+    latency guard, on the vehicle clock, refuses the flight or hands the vehicle over
+    before the fence."""
+    f = fly_through_proxy(tmp_path / "log", CASES["delay200"])
+    print(_line("delay200", f))
+    _check_every_setpoint(f, min_checked=50)
+    _ended_safe(f)
+    _handed_over_before_fence(f)
+
+
+def test_200ms_delay_in_flight_latency_guard_hands_over_before_any_fence_breach(tmp_path):
+    """GIVEN 200 ms each way switched on in flight (at 1.5 m, climbing to 2 m) THEN the
+    height loop destabilises, and the latency guard hands the vehicle to LOITER/LAND
+    before any fence breach (without the guard: a fence landing, exit 8)."""
+    f = fly_through_proxy(tmp_path / "log", CASES["delay200"], onset_alt_m=1.5)
+    print(_line("delay200-inflight", f))
+    assert f.onset_s is not None, f.why()
+    _check_every_setpoint(f)
+    _ended_safe(f)
+    _handed_over_before_fence(f)
+    assert [t for t, b, m in f.heartbeats if b & 128 and m == OFFBOARD], "never flew"
