@@ -112,7 +112,9 @@ def test_auto_takeoff_loiter_rtl_land_disarm():
                        math.nan).result == md.ACCEPTED  # fmt: skip
     assert f.run_until(lambda f: vp.commander.mode is md.FlightMode.AUTO_LOITER, 15.0)
     f.run_until(None, 3.0)
-    assert f.truth.pos_enu_m[2] == pytest.approx(3.0, abs=0.25)
+    # as PX4: take-off is done within NAV_MC_ALT_RAD (0.8 m) below the target, then
+    # AUTO.LOITER holds where it is (PX4 v1.14.3 SIH: 1.85 m for MIS_TAKEOFF_ALT 2.5)
+    assert 3.0 - 0.9 <= f.truth.pos_enu_m[2] <= 3.0
     landed = [m for m in gcs.poll() if m.get_type() == "EXTENDED_SYS_STATE"][-1]
     assert landed.landed_state == M.MAV_LANDED_STATE_IN_AIR
     # drift ~5 m away in OFFBOARD (tilted setpoints), then RTL: climb to 4 m, return, land

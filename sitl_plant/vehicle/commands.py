@@ -62,12 +62,23 @@ def do_set_mode(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> i
 
 
 def nav_takeoff(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int:
-    """NAV_TAKEOFF: param7 altitude AMSL (NaN: home + MIS_TAKEOFF_ALT)."""
+    """NAV_TAKEOFF: param7 altitude AMSL (NaN: home + MIS_TAKEOFF_ALT).
+
+    As PX4's navigator: a param7 below home + MIS_TAKEOFF_ALT is raised to it, with the
+    warning "Using minimum takeoff altitude: X m".
+    """
     if not (r.global_position_valid and r.home_valid):
         return md.TEMPORARILY_REJECTED
     res = vp.commander.request_mode(FlightMode.AUTO_TAKEOFF, r, vp.t_s)
     if res == md.ACCEPTED and math.isfinite(p[6]):
-        vp.set_takeoff_altitude(float(p[6]))
+        alt = float(p[6])
+        min_alt = vp.params["MIS_TAKEOFF_ALT"]
+        if vp.home_geo is not None and alt < vp.home_geo.alt_m + min_alt:
+            alt = vp.home_geo.alt_m + min_alt
+            vp.commander.events.append(
+                md.StatusText(md.SEV_CRITICAL, f"Using minimum takeoff altitude: {min_alt:.2f} m")
+            )
+        vp.set_takeoff_altitude(alt)
     return res
 
 

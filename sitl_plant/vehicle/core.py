@@ -49,6 +49,7 @@ from sitl_plant.hil import codec as hil_codec
 from sitl_plant.vehicle import commands, param_handler
 from sitl_plant.vehicle import modes as md
 from sitl_plant.vehicle.attitude import make_attitude_loop
+from sitl_plant.vehicle.manual import PosctlSticks, Sticks, parse_manual_control
 from sitl_plant.vehicle.mission_server import MissionServer
 from sitl_plant.vehicle.modes import Commander, FlightMode, LandDetector, Readiness
 from sitl_plant.vehicle.offboard import (
@@ -240,7 +241,9 @@ class VirtualPixhawk:
         self.offboard = OffboardMonitor()
         self.navigator = Navigator()
         self.position = PositionControl()
-        self.trajectory = TrajectoryControl()  # position/velocity OFFBOARD
+        self.trajectory = TrajectoryControl()  # position/velocity OFFBOARD, POSCTL sticks
+        self.posctl = PosctlSticks()
+        self.sticks: Sticks | None = None  # newest MANUAL_CONTROL
         self.attitude = make_attitude_loop(cfg.attitude_loop, quad)
         self.allocator = Allocator(af)
         self._order = motor_order(cfg.motor_order, af.geometry)
@@ -547,6 +550,7 @@ class VirtualPixhawk:
                 self.attitude.reset()
             self.position.reset()
             self.trajectory.reset()
+            self.posctl.reset()
             home = self.home_enu if self.home_enu is not None else self.state.pos_enu_m
             self.navigator.enter(
                 cmdr.mode, self.state, home, self._p, self._takeoff_alt_amsl, self.origin
@@ -576,6 +580,15 @@ class VirtualPixhawk:
             return last.target if last is not None else self._idle(st)
         if r.landed and cmdr.mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.AUTO_LOITER):
             return self._idle(st)
+        sticks = self.sticks
+        if (
+            cmdr.mode is FlightMode.POSCTL
+            and sticks is not None
+            and t - sticks.t_s <= self._p.get("COM_RC_LOSS_T", 0.5)
+        ):
+            yaw_ned = math.pi / 2.0 - st.euler_rad[2]
+            sp = self.posctl.setpoint(t, sticks, enu_to_ned(st.pos_enu_m), yaw_ned, self._p)
+            return self.trajectory.update(t, st, sp, self._p["MPC_THR_HOVER"], self._p)
         home = self.home_enu if self.home_enu is not None else st.pos_enu_m
         nav = self.navigator.update(t, st, home, self._p, r.landed, self.origin, self.home_geo)
         for seq in nav.reached:
@@ -751,6 +764,15 @@ class VirtualPixhawk:
             M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
         ):
             self._on_position_target(msg, src)
+        elif mid == M.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            if msg.target in (0, self.cfg.system_id):
+                sticks = parse_manual_control(self.t_s, msg.x, msg.y, msg.z, msg.r)
+                if sticks is None:
+                    _counter(self.counts, "manual_control_rejected")
+                else:
+                    self.sticks = sticks
+            else:
+                _counter(self.counts, "wrong_target")
         elif mid in param_handler.PARAM_MSG_IDS:
             if self._addressed_to_us(msg):
                 param_handler.handle(self, ln, msg)

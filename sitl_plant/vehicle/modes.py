@@ -108,6 +108,23 @@ SUPPORTED_MODES = frozenset(
 )
 
 
+#: modes PX4 v1.14 allows arming in: the mode a vehicle returns to when it is disarmed
+#: in another one (PX4's "user intended mode"; e.g. AUTO.LAND -> OFFBOARD after an
+#: offboard flight, as observed on PX4 v1.14.3 SIH)
+ARMING_ALLOWED = frozenset(
+    {
+        FlightMode.MANUAL,
+        FlightMode.ALTCTL,
+        FlightMode.POSCTL,
+        FlightMode.OFFBOARD,
+        FlightMode.STABILIZED,
+        FlightMode.ACRO,
+        FlightMode.AUTO_MISSION,
+        FlightMode.AUTO_LOITER,
+    }
+)
+
+
 def mode_from_px4(main: int, sub: int) -> FlightMode | None:
     """Mode for DO_SET_MODE param2/param3 (main, sub); AUTO with sub 0 -> AUTO.LOITER...
 
@@ -223,6 +240,8 @@ class Commander:
     took_off: bool = False
     landed_since_s: float | None = None
     terminated: bool = False
+    #: the last mode requested (or booted in) that allows arming; restored on disarm
+    mode_after_disarm: FlightMode = FlightMode.AUTO_LOITER
     events: list[StatusText] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -272,6 +291,8 @@ class Commander:
             )
         self.mode = mode
         self.failsafe = False
+        if mode in ARMING_ALLOWED:
+            self.mode_after_disarm = mode
         return ACCEPTED
 
     def arm(self, r: Readiness, t_s: float, force: bool = False) -> int:
@@ -310,6 +331,8 @@ class Commander:
         self.took_off = False
         self.landed_since_s = None
         self._say(SEV_INFO, why)
+        if self.mode not in ARMING_ALLOWED:  # PX4: back to the user's last armable mode
+            self.mode = self.mode_after_disarm
 
     def set_mode_internal(self, mode: FlightMode) -> None:
         """Mode change decided onboard (takeoff done, mission done, RTL reached home)."""

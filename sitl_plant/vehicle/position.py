@@ -241,6 +241,19 @@ class NavOutput:
     takeoff_done: bool = False
 
 
+def land_speed(height_m: float, params: dict[str, float]) -> float:
+    """PX4's AUTO.LAND descent speed [m/s] at ``height_m`` above home: MPC_Z_V_AUTO_DN
+    above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2, linear in between."""
+    slow = params.get("MPC_LAND_SPEED", 0.7)
+    fast = max(params.get("MPC_Z_V_AUTO_DN", 1.5), slow)
+    alt1, alt2 = params.get("MPC_LAND_ALT1", 10.0), params.get("MPC_LAND_ALT2", 5.0)
+    if height_m <= alt2 or alt1 <= alt2:
+        return slow
+    if height_m >= alt1:
+        return fast
+    return slow + (fast - slow) * (height_m - alt2) / (alt1 - alt2)
+
+
 @dataclass(slots=True)
 class Navigator:
     """Mode -> position setpoint, with takeoff/land/RTL/mission progress.
@@ -261,6 +274,8 @@ class Navigator:
     speed_up_m_s: float | None = None
     speed_down_m_s: float | None = None
     _wp_reached_at: float | None = None
+    #: height above home [m] at the last update (land speed)
+    height_m: float = 0.0
 
     def set_mission(self, items: list[NavItem], current: int = 0) -> None:
         """Replace the mission (restarts from ``current``, default speeds)."""
@@ -332,10 +347,9 @@ class Navigator:
 
     def _land(self, params: dict[str, float]) -> PositionSetpoint:
         lim = self._limits(params)
-        lim["vel_down_max"] = max(lim["vel_down_max"], params.get("MPC_LAND_SPEED", 0.7))
-        return PositionSetpoint(
-            self.hold_enu_m, self.hold_yaw_rad, -params.get("MPC_LAND_SPEED", 0.7), **lim
-        )
+        speed = land_speed(self.height_m, params)
+        lim["vel_down_max"] = max(lim["vel_down_max"], speed)
+        return PositionSetpoint(self.hold_enu_m, self.hold_yaw_rad, -speed, **lim)
 
     def item_position_enu(self, item: NavItem, origin: GeoOrigin, home: GeoOrigin) -> Vec3:
         """ENU position [m] of a navigation item around ``origin``."""
@@ -364,13 +378,15 @@ class Navigator:
     ) -> NavOutput:
         """Setpoint for the current mode at ``t_s`` [s]."""
         m = self.mode
+        self.height_m = state.pos_enu_m[2] - home_enu_m[2]
         lim = self._limits(params)
         if m is FlightMode.AUTO_TAKEOFF:
             lim["vel_up_max"] = min(lim["vel_up_max"], params.get("MPC_TKO_SPEED", 1.5))
             x, y, _ = self.hold_enu_m
             sp = PositionSetpoint((x, y, self.takeoff_alt_enu_m), self.hold_yaw_rad, **lim)
-            if state.pos_enu_m[2] > self.takeoff_alt_enu_m - 0.2:
-                self.hold_enu_m = (x, y, self.takeoff_alt_enu_m)
+            # PX4: reached within NAV_MC_ALT_RAD; AUTO.LOITER then holds where it is
+            if state.pos_enu_m[2] > self.takeoff_alt_enu_m - params.get("NAV_MC_ALT_RAD", 0.8):
+                self.hold_enu_m = (x, y, state.pos_enu_m[2])
                 return NavOutput(sp, FlightMode.AUTO_LOITER, takeoff_done=True)
             return NavOutput(sp)
         if m is FlightMode.AUTO_LAND:

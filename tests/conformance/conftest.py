@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as M
 
 from tests.conformance.client import Client
 from tests.conformance.relay import Relay
@@ -156,6 +157,11 @@ def off(vehicle):
     """A pymavlink client on the offboard link; the vehicle is left disarmed and on the
     ground in AUTO.LOITER afterwards."""
     c = vehicle.client()
+    c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+    assert c.wait_until(
+        lambda: all(k in c.last for k in ("HOME_POSITION", "GLOBAL_POSITION_INT", "SYS_STATUS")),
+        3.0,
+    ), f"{vehicle.name}: no HOME_POSITION / GLOBAL_POSITION_INT / SYS_STATUS"
     yield c
     settle(c)
     vehicle.close_clients()
@@ -169,8 +175,6 @@ def gcs(vehicle):
 
 def settle(c: Client) -> None:
     """Back to the start state: landed, disarmed, AUTO.LOITER (wall cap ~60 s)."""
-    from pymavlink.dialects.v20 import common as M
-
     c.stream(None)
     if c.armed():
         c.command(M.MAV_CMD_NAV_LAND)
