@@ -27,6 +27,7 @@ never on the wall clock; wall limits are generous caps only.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 
@@ -38,10 +39,12 @@ PX4_DIR, PX4_MISSING = find_px4()
 
 requires_px4 = pytest.mark.skipif(PX4_DIR is None, reason=PX4_MISSING or "PX4 SITL unavailable")
 
-#: SIH speed factor for ``px4_sih_fast`` (PX4 scales COM_OF_LOSS_T etc. with it).
-SIH_SPEED = 3.0
-#: Plant pace (x real time) for the ``external`` fixtures; PX4 gets the same --speed.
-EXTERNAL_SPEED = 2.0
+#: SIH speed factor for ``px4_sih_fast`` (PX4 scales COM_OF_LOSS_T etc. with it);
+#: ``PX4_TEST_SIH_SPEED`` overrides it (e.g. 1 to measure at real time).
+SIH_SPEED = float(os.environ.get("PX4_TEST_SIH_SPEED", "3"))
+#: Plant pace (x real time) for the ``external`` fixtures; PX4 gets the same --speed
+#: (``PX4_TEST_EXTERNAL_SPEED`` overrides it).
+EXTERNAL_SPEED = float(os.environ.get("PX4_TEST_EXTERNAL_SPEED", "2"))
 #: Wall-clock cap for PX4's boot under load (5-10 s on an idle 2-core machine).
 BOOT_CAP_S = 90.0
 
