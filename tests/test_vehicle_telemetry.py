@@ -190,8 +190,7 @@ def test_signed_link_rejects_unsigned_except_heartbeat():
 
 #: Streams of the reference log the virtual Pixhawk does not send (docs, section 10)
 NOT_SENT = {"DISTANCE_SENSOR", "OPEN_DRONE_ID_LOCATION", "OPEN_DRONE_ID_SYSTEM", "PING",
-            "POSITION_TARGET_LOCAL_NED", "SCALED_PRESSURE", "SERVO_OUTPUT_RAW", "TIMESYNC",
-            "UTM_GLOBAL_POSITION", "VIBRATION"}  # fmt: skip
+            "SCALED_PRESSURE", "TIMESYNC", "UTM_GLOBAL_POSITION", "VIBRATION"}  # fmt: skip
 
 
 def test_stream_rates_match_the_real_px4_log():
@@ -220,5 +219,7 @@ def test_stream_rates_match_the_real_px4_log():
         if name in NOT_SENT:
             assert ours[name] == 0, name
             continue
-        expect = 5.0 if name == "GPS_RAW_INT" else rate
+        # GPS_RAW_INT follows the GPS (5 Hz here); POSITION_TARGET_LOCAL_NED follows its
+        # publication (8 Hz in this attitude-offboard log, 10 Hz on an idle PX4 SIH)
+        expect = {"GPS_RAW_INT": 5.0, "POSITION_TARGET_LOCAL_NED": 10.0}.get(name, rate)
         assert ours[name] / 10.0 == pytest.approx(expect, rel=0.1), name

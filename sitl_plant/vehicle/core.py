@@ -69,6 +69,8 @@ from sitl_plant.vehicle.position_offboard import (
 )
 from sitl_plant.vehicle.signing import enable_signing, signing_counts
 from sitl_plant.vehicle.telemetry import (
+    DEFAULT_RATES_HZ,
+    LINK_RATES_HZ,
     BatteryModel,
     Snapshot,
     StreamScheduler,
@@ -230,7 +232,8 @@ class VirtualPixhawk:
             mav.robust_parsing = True
             if signing_key is not None:
                 enable_signing(mav, signing_key, signing_timestamp, link_id=i)
-            self.links[name] = Link(name, mav)
+            rates = LINK_RATES_HZ.get(name, DEFAULT_RATES_HZ)
+            self.links[name] = Link(name, mav, StreamScheduler(defaults=rates))
         self._builder = TelemetryBuilder(
             mavlink2.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
         )
@@ -655,7 +658,19 @@ class VirtualPixhawk:
             pos_horiz_accuracy_m=acc_h,
             pos_vert_accuracy_m=acc_v,
             state_known=self.state_known,
+            controls=self.controls,
+            pos_sp_ned_m=self._pos_sp_ned(),
         )
+
+    def _pos_sp_ned(self) -> Vec3:
+        """Position setpoint NED [m] of the position controller now (NaN: none)."""
+        mode = self.commander.mode
+        last = self.offboard.last
+        if not self.commander.armed:
+            return (math.nan, math.nan, math.nan)
+        if mode is FlightMode.OFFBOARD:
+            return last.pos_ned_m if isinstance(last, TrajectorySetpoint) else (math.nan,) * 3
+        return enu_to_ned(self.navigator.hold_enu_m)
 
     def _telemetry(self, t: float) -> None:
         self._flush_events()

@@ -48,7 +48,34 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
 }
+
+#: Default GCS stream rates [Hz] (PX4 v1.14.3 "normal" mavlink mode, measured on the
+#: bundled SIH's 18570+N link: the attitude/position/target/output streams at 50 Hz,
+#: VFR_HUD 4 Hz, status 1 Hz; no HIGHRES_IMU, ODOMETRY or SYSTEM_TIME).
+GCS_RATES_HZ: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 50.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 50.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 50.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+}
+#: rate profile per link name (others: the onboard profile)
+LINK_RATES_HZ: dict[str, dict[int, float]] = {"offboard": DEFAULT_RATES_HZ, "gcs": GCS_RATES_HZ}
 
 #: Messages built from the attitude/position estimate: never sent before it exists.
 STATE_MSGS = frozenset(
@@ -64,7 +91,9 @@ STATE_MSGS = frozenset(
 )
 
 #: Messages REQUEST_MESSAGE / SET_MESSAGE_INTERVAL know about (plus AUTOPILOT_VERSION).
-KNOWN_STREAMS = frozenset(DEFAULT_RATES_HZ) | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+KNOWN_STREAMS = (
+    frozenset(DEFAULT_RATES_HZ) | frozenset(GCS_RATES_HZ) | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+)
 
 #: AUTOPILOT_VERSION.capabilities: PX4's 0xECFF minus what we do not implement (FTP,
 #: RESERVED3, FLIGHT_TERMINATION, fence, rally), = 0x20DF: MISSION_FLOAT | PARAM_FLOAT |
@@ -99,22 +128,30 @@ class StreamScheduler:
         Current interval [s] per message id.
     """
 
-    interval_s: dict[int, float] = field(
-        default_factory=lambda: {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
-    )
+    interval_s: dict[int, float] = field(default_factory=dict)
     _next: dict[int, float] = field(default_factory=dict)
+    #: default rates [Hz] of this link (:data:`DEFAULT_RATES_HZ` or :data:`GCS_RATES_HZ`)
+    defaults: dict[int, float] = field(default_factory=lambda: DEFAULT_RATES_HZ)
+
+    def __post_init__(self) -> None:
+        if not self.interval_s:
+            self.interval_s = {k: 1.0 / v for k, v in self.defaults.items()}
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, >0 interval [us].
 
         Returns False (PX4: FAILED) for HEARTBEAT and for unknown streams.
         """
-        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT or msg_id not in DEFAULT_RATES_HZ:
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT or msg_id not in KNOWN_STREAMS:
             return False
-        if not math.isfinite(interval_us):
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION or not math.isfinite(interval_us):
             return False
         if interval_us == 0:
-            self.interval_s[msg_id] = 1.0 / DEFAULT_RATES_HZ[msg_id]
+            if msg_id not in self.defaults:
+                self.interval_s.pop(msg_id, None)
+                self._next.pop(msg_id, None)
+                return True
+            self.interval_s[msg_id] = 1.0 / self.defaults[msg_id]
         elif interval_us < 0:
             self.interval_s[msg_id] = -1.0
         else:
@@ -248,6 +285,11 @@ class Snapshot:
     pos_horiz_accuracy_m: float = 0.0
     pos_vert_accuracy_m: float = 0.0
     state_known: bool = True
+    #: motor outputs [0..1] in output order (SERVO_OUTPUT_RAW)
+    controls: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    #: position / velocity setpoint NED [m, m/s] of the position controller (NaN: none)
+    pos_sp_ned_m: Vec3 = (math.nan, math.nan, math.nan)
+    vel_sp_ned_m_s: Vec3 = (math.nan, math.nan, math.nan)
 
 
 #: ESTIMATOR_STATUS.flags of a valid attitude / a valid velocity + position solution
@@ -376,6 +418,19 @@ class TelemetryBuilder:
             s.time_usec // 1000, 0, list(q), r[0], r[1], r[2], s.thrust_norm
         )
 
+    def _position_target_local(self, s: Snapshot):
+        p, v = s.pos_sp_ned_m, s.vel_sp_ned_m_s
+        nan = math.nan
+        return self.mav.position_target_local_ned_encode(
+            s.time_usec // 1000, M.MAV_FRAME_LOCAL_NED, 0, *p, *v, nan, nan, nan, nan, nan
+        )
+
+    def _servo_output_raw(self, s: Snapshot):
+        """PWM [us] as PX4's SIH outputs: 1000 + 1000 u armed, 900 (PWM disarmed) else."""
+        pwm = [round(1000 + 1000 * u) if s.armed else 900 for u in s.controls[:8]]
+        pwm += [0] * (16 - len(pwm))
+        return self.mav.servo_output_raw_encode((s.time_usec) & 0xFFFFFFFF, 0, *pwm)
+
     def _vfr_hud(self, s: Snapshot):
         (_, _, _), (vn, ve, vd) = self._ned(s)
         return self.mav.vfr_hud_encode(
@@ -495,5 +550,7 @@ class TelemetryBuilder:
         M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
         M.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,
         M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: _position_target_local,
+        M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _servo_output_raw,
         M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda self, s: self.autopilot_version(),
     }
