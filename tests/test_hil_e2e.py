@@ -201,6 +201,40 @@ def test_tcp_autopilot_reconnect_reboots_the_link(quad_config):
     assert not th.is_alive()
 
 
+def test_tcp_reconnect_learns_the_new_autopilots_system_id(quad_config):
+    # GIVEN the plant (system id learned, the default) as TCP server
+    link = Link(quad_config, "tcp", [0.0] * 4, False, duration_s=0.0, speed=0.0)
+    th = threading.Thread(target=link.plant.run, args=(link.stop,), daemon=True)
+    th.start()
+    addr = link.plant_transport.local_address
+    learned = []
+    try:
+        # WHEN PX4 instance 1 (system 2) connects, goes, and instance 2 (system 3) connects
+        for sysid in (2, 3):
+            ap = codec.ScriptedAutopilot([0.0] * 4, stream=True, boot_us=0, system_id=sysid)
+            c = TcpClient(addr)
+            assert c.connect(5.0)
+            ap_stop = threading.Event()
+            t = threading.Thread(target=run_standin_autopilot, args=(ap, c, ap_stop), daemon=True)
+            t.start()
+            deadline = time.monotonic() + 5.0
+            while ap.answered < 50 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            learned.append(link.plant.autopilot_sysid)
+            ap_stop.set()
+            t.join(2.0)
+            c.close()
+            # THEN each is served in lockstep (its answers step the plant)
+            assert ap.answered >= 50
+    finally:
+        link.stop.set()
+        th.join(5.0)
+        link.plant_transport.close()
+    # ... as the system it is: the id is learned afresh for each client
+    assert learned == [2, 3]
+    assert link.plant.stats.wrong_system == 0
+
+
 def test_cli_external_plant_over_udp(quad_config):
     from sitl_plant.cli import main
 

@@ -244,6 +244,16 @@ def test_autopilot_system_id_is_learned_from_hil_actuator_controls(quad_config):
     assert plant.stats.wrong_system == 0
 
 
+def test_cli_autopilot_sysid_defaults_to_learning():
+    ap = codec.ScriptedAutopilot(boot_us=0, system_id=4)
+    args, plant = cli_plant(["--speed", "0", "--duration", "0.05"], ap)
+    assert args.autopilot_sysid == 0 and plant.cfg.autopilot_system_id == 0
+    plant.run()
+    assert plant.autopilot_sysid == 4
+    args, plant = cli_plant(["--autopilot-sysid", "1", "--speed", "0", "--duration", "0.05"], ap)
+    assert plant.autopilot_sysid == 1
+
+
 def test_autopilot_system_id_out_of_range_is_refused():
     with pytest.raises(ValueError, match="autopilot_system_id"):
         RunnerConfig(autopilot_system_id=256)

@@ -49,8 +49,7 @@ def test_px4_external_preflight_and_local_position(px4_external):
         out = px4.command("commander", "check")
         text = out.stdout + out.stderr
         assert out.returncode == 0, text
-        assert "Preflight check: OK" in text or "FAIL" not in text.upper(), text
-        assert "fail" not in text.lower(), text
+        assert "Preflight check: OK" in text and "fail" not in text.lower(), text
 
 
 async def _until(fn, pred, mon: Px4Monitor, px4_s: float, what: str):
