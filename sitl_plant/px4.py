@@ -407,44 +407,10 @@ def start_px4(
     ------
     Px4Unavailable : no bundle, no free instance, or PX4 did not become ready.
     """
-    if mode not in ("sih", "external"):
-        raise ValueError(f"mode must be 'sih' or 'external', not {mode!r}")
-    if udp and mode != "external":
-        raise ValueError("udp applies to mode 'external' only")
-    if not (speed > 0.0 and speed < 100.0):
-        raise ValueError(f"speed must be in (0, 100), got {speed}")
-    if bundle is None:
-        bundle, why = find_px4()
-        if bundle is None:
-            raise Px4Unavailable(why)
-    try:
-        home = runnable_copy(bundle)
-        if instance is None:
-            if lock is not None:
-                raise ValueError("lock without instance")
-            instance, lock = reserve_instance()
-    except BaseException:
-        if lock is not None:
-            lock.close()
-        raise
-    workdir = Path(workdir or tempfile.mkdtemp(prefix=f"px4-{mode}-{instance}-"))
-    workdir.mkdir(parents=True, exist_ok=True)
-    console_path = workdir / "console.txt"
-    cmd = [str(home / "px4-sitl"), mode, "-i", str(instance), "-w", str(workdir)]
-    if speed != 1.0:
-        cmd += ["--speed", f"{speed:g}"]
-    if udp:
-        cmd.append("--udp")
-    try:
-        with open(console_path, "wb") as out:
-            proc = subprocess.Popen(
-                cmd,
-                cwd=workdir,
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
+    try:  # whatever fails before PX4 runs releases the instance handed in
+        proc, home, instance, lock, workdir, console_path = _launch(
+            mode, instance, lock, speed, udp, workdir, bundle
+        )
     except BaseException:
         if lock is not None:
             lock.close()
@@ -457,6 +423,52 @@ def start_px4(
             px4.stop()
             raise
     return px4
+
+
+def _launch(mode, instance, lock, speed, udp, workdir, bundle):
+    """Validate, find the bundle, reserve an instance (unless given) and start PX4.
+
+    Returns (process, home, instance, lock, workdir, console_path); raises before PX4
+    runs (the caller releases ``lock``)."""
+    if mode not in ("sih", "external"):
+        raise ValueError(f"mode must be 'sih' or 'external', not {mode!r}")
+    if udp and mode != "external":
+        raise ValueError("udp applies to mode 'external' only")
+    if not (speed > 0.0 and speed < 100.0):
+        raise ValueError(f"speed must be in (0, 100), got {speed}")
+    if instance is None and lock is not None:
+        raise ValueError("lock without instance")
+    if bundle is None:
+        bundle, why = find_px4()
+        if bundle is None:
+            raise Px4Unavailable(why)
+    home = runnable_copy(bundle)
+    new_lock = None
+    if instance is None:
+        instance, new_lock = reserve_instance()
+    try:
+        workdir = Path(workdir or tempfile.mkdtemp(prefix=f"px4-{mode}-{instance}-"))
+        workdir.mkdir(parents=True, exist_ok=True)
+        console_path = workdir / "console.txt"
+        cmd = [str(home / "px4-sitl"), mode, "-i", str(instance), "-w", str(workdir)]
+        if speed != 1.0:
+            cmd += ["--speed", f"{speed:g}"]
+        if udp:
+            cmd.append("--udp")
+        with open(console_path, "wb") as out:
+            proc = subprocess.Popen(
+                cmd,
+                cwd=workdir,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+    except BaseException:
+        if new_lock is not None:
+            new_lock.close()
+        raise
+    return proc, home, instance, new_lock or lock, workdir, console_path
 
 
 # ===================================================================== a client on PX4's clock

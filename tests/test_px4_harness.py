@@ -10,7 +10,14 @@ import pytest
 from px4_harness import PX4_DIR, PX4_MISSING, fixture_px4_factory  # noqa: F401
 from pymavlink import mavutil
 
-from sitl_plant.px4 import Px4Link, Px4Unavailable, find_px4, runnable_copy
+from sitl_plant.px4 import (
+    Px4Link,
+    Px4Unavailable,
+    find_px4,
+    reserve_instance,
+    runnable_copy,
+    start_px4,
+)
 
 
 def test_px4_sih_answers_on_its_own_offboard_port(px4_sih):
@@ -100,3 +107,12 @@ def test_find_px4_names_where_it_looked(monkeypatch, tmp_path):
     monkeypatch.setenv("PX4_SITL_DIR", str(tmp_path / "nowhere"))
     where, why = find_px4()
     assert where is None and str(tmp_path / "nowhere") in why and "PX4_SITL_DIR" in why
+
+
+def test_start_px4_releases_a_handed_in_instance_when_it_cannot_start(tmp_path):
+    n, lock = reserve_instance(lock_dir=tmp_path, only=18)
+    with pytest.raises(ValueError, match="speed"):
+        start_px4("sih", instance=n, lock=lock, speed=0.0)
+    assert lock.closed
+    n, lock = reserve_instance(lock_dir=tmp_path, only=18)  # free again
+    lock.close()

@@ -523,6 +523,11 @@ def start_plant_with_px4(args: argparse.Namespace, *, exclude_instances=()) -> P
     udp = bool(getattr(args, "hil_udp_given", False))
     if args.hil_tcp is not None:
         raise ValueError("--autopilot px4 picks the HIL port from the PX4 instance: drop --hil-tcp")
+    if udp and args.hil_udp != DEFAULT_UDP:
+        raise ValueError(
+            "--autopilot px4 sends to PX4's UDP port 14560+N itself: give --hil-udp without "
+            "an address"
+        )
     if args.speed == 0:
         raise ValueError("--autopilot px4 needs a pace: --speed > 0 (PX4 runs in real time x F)")
     if args.px4_instance is not None:
@@ -544,15 +549,19 @@ def start_plant_with_px4(args: argparse.Namespace, *, exclude_instances=()) -> P
             transport.close()
         raise
     stop = threading.Event()
-    px4 = px4mod.start_px4(
-        "external",
-        instance=n,
-        lock=lock,
-        udp=udp,
-        speed=args.speed,
-        workdir=Path(args.px4_workdir) if args.px4_workdir else None,
-        wait=False,
-    )
+    try:
+        px4 = px4mod.start_px4(
+            "external",
+            instance=n,
+            lock=lock,
+            udp=udp,
+            speed=args.speed,
+            workdir=Path(args.px4_workdir) if args.px4_workdir else None,
+            wait=False,
+        )
+    except BaseException:  # start_px4 released the instance
+        transport.close()
+        raise
     both = PlantWithPx4(plant, px4, transport, stop)
     both.thread.start()
     return both
