@@ -151,6 +151,10 @@ class Link:
     mav: mavlink2.MAVLink
     scheduler: StreamScheduler = field(default_factory=StreamScheduler)
     out: list[bytes] = field(default_factory=list)
+    #: sim time [s] of the last full parameter list sent on this link
+    param_list_t_s: float | None = None
+    #: (sim second, commands in it): the command flood limit counts per link
+    cmd_window: tuple[int, int] = (-1, 0)
 
     def pack(self, msg: mavlink2.MAVLink_message) -> None:
         """Encode ``msg`` with this link's sequence/signing and queue it."""
@@ -911,10 +915,10 @@ class VirtualPixhawk:
 
     # ----------------------------------------------------------------- commands
     def _on_command(self, ln: Link, msg, src: tuple[int, int]) -> None:
-        w0, n = self._cmd_window
+        w0, n = ln.cmd_window
         window = int(self.t_s)
         n = n + 1 if window == w0 else 1
-        self._cmd_window = (window, n)
+        ln.cmd_window = (window, n)  # per link: a flood on one link never blocks another
         _counter(self.counts, "commands")
         if n > self.cfg.max_commands_per_s:
             _counter(self.counts, "command_flood_dropped")

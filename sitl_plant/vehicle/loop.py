@@ -63,6 +63,10 @@ class LinkService:
         Link name -> (bound socket, telemetry remote).
     """
 
+    #: per-link input budget of one pass (see :meth:`receive`)
+    budget_datagrams = 32
+    budget_s = 0.001
+
     def __init__(self, vp: VirtualPixhawk, links: dict[str, tuple[socket.socket, tuple[str, int]]]):
         self.vp = vp
         self.links = links
@@ -72,25 +76,36 @@ class LinkService:
         return [s for s, _ in self.links.values()]
 
     def receive(self, name: str) -> list[bytes]:
-        """Handle every datagram waiting on link ``name``; returns HIL bytes it released."""
+        """Handle the datagrams waiting on link ``name``, within the link's input budget
+        (:attr:`budget_datagrams` datagrams or :attr:`budget_s` wall seconds per pass, so
+        a flood on one link never starves the others or the HIL side; what is left waits
+        in the socket, and the kernel drops what does not fit). Returns the HIL bytes
+        released."""
         vp = self.vp
         ls = self.links[name][0]
         hil: list[bytes] = []
-        while True:
+        t_end = time.monotonic() + self.budget_s
+        for _ in range(self.budget_datagrams):
             try:
                 data, addr = ls.recvfrom(65536)
             except (BlockingIOError, OSError):
                 break
             self.peers[name] = addr
-            for c in vp.handle_link(name, data):
+            replies = vp.handle_link(name, data)
+            for dgram in _batch(replies) if len(replies) > 1 else replies:
                 try:
-                    ls.sendto(c, addr)
+                    ls.sendto(dgram, addr)
                 except OSError:
                     _counter(vp.counts, "link_send_errors")
             while vp.errors:
                 level, text = vp.errors.popleft()
                 LOG.log(level, "%s link: %s", name, text)
             hil.extend(vp.drain("hil"))
+            if time.monotonic() > t_end:
+                _counter(vp.counts, f"{name}_input_budget_hits")
+                break
+        else:
+            _counter(vp.counts, f"{name}_input_budget_hits")
         return hil
 
     def receive_ready(self, ready: list[socket.socket] | None = None) -> list[bytes]:

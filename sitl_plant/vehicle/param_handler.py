@@ -16,6 +16,9 @@ from sitl_plant.vehicle.params import ParamValue
 if TYPE_CHECKING:
     from sitl_plant.vehicle.core import Link, VirtualPixhawk
 
+#: minimum sim time [s] between two full parameter lists on one link
+LIST_INTERVAL_S = 0.5
+
 PARAM_MSG_IDS = frozenset(
     {
         M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
@@ -39,6 +42,13 @@ def handle(vp: VirtualPixhawk, ln: Link, msg) -> None:
     mav = vp._builder.mav
     store = vp.params
     if mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+        # one full list per link per LIST_INTERVAL_S of sim time: a repeated request
+        # while one is going out restarts nothing (PX4 streams the list at its link rate)
+        last = ln.param_list_t_s
+        if last is not None and 0.0 <= vp.t_s - last < LIST_INTERVAL_S:
+            vp.count("param_list_throttled")
+            return
+        ln.param_list_t_s = vp.t_s
         for pv in store.handle_request_list():
             ln.pack(param_value(mav, pv))
     elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
