@@ -33,7 +33,7 @@ def fixture_px4_external(request):
         both.stop()
 
 
-def test_px4_external_preflight_and_local_position(px4_external):
+def test_px4_external_preflight_and_local_position(px4_external, capsys):
     px4, plant = px4_external.px4, px4_external.plant
     # GIVEN PX4 instance N >= 1 (system id N + 1) flying our plant
     assert px4.instance >= 1 and px4.sysid == px4.instance + 1
@@ -42,9 +42,14 @@ def test_px4_external_preflight_and_local_position(px4_external):
     assert plant.phase == "lockstep" and plant.stats.lockstep_answers > 1000
     with Px4Monitor(px4) as mon:
         # local position valid (PX4 sends LOCAL_POSITION_NED only then) within 30 s of
-        # PX4's clock since its boot
+        # PX4's clock since its boot: the first one we get (we connect right after "Ready
+        # for takeoff!") bounds the moment it became valid from above
         mon.wait(lambda m: m.lpos is not None, 30.0, what="local position valid")
-        assert mon.lpos.time_boot_ms * 1e-3 <= 30.0, mon.lpos
+        t_lpos = mon.lpos.time_boot_ms * 1e-3
+        with capsys.disabled():
+            print(f"\n[PX4 external over {type(px4_external.transport).__name__}, system id "
+                  f"{px4.sysid}] local position valid by PX4 t={t_lpos:.2f} s")  # fmt: skip
+        assert t_lpos <= 30.0, mon.lpos
         # preflight checks pass (PX4's own console command)
         out = px4.command("commander", "check")
         text = out.stdout + out.stderr
