@@ -49,6 +49,7 @@ from sitl_plant.hil import codec as hil_codec
 from sitl_plant.vehicle import commands, param_handler
 from sitl_plant.vehicle import modes as md
 from sitl_plant.vehicle.attitude import make_attitude_loop
+from sitl_plant.vehicle.manual import PosctlSticks, Sticks, parse_manual_control
 from sitl_plant.vehicle.mission_server import MissionServer
 from sitl_plant.vehicle.modes import Commander, FlightMode, LandDetector, Readiness
 from sitl_plant.vehicle.offboard import (
@@ -68,6 +69,8 @@ from sitl_plant.vehicle.position_offboard import (
 )
 from sitl_plant.vehicle.signing import enable_signing, signing_counts
 from sitl_plant.vehicle.telemetry import (
+    DEFAULT_RATES_HZ,
+    LINK_RATES_HZ,
     BatteryModel,
     Snapshot,
     StreamScheduler,
@@ -148,6 +151,10 @@ class Link:
     mav: mavlink2.MAVLink
     scheduler: StreamScheduler = field(default_factory=StreamScheduler)
     out: list[bytes] = field(default_factory=list)
+    #: sim time [s] of the last full parameter list sent on this link
+    param_list_t_s: float | None = None
+    #: (sim second, commands in it): the command flood limit counts per link
+    cmd_window: tuple[int, int] = (-1, 0)
 
     def pack(self, msg: mavlink2.MAVLink_message) -> None:
         """Encode ``msg`` with this link's sequence/signing and queue it."""
@@ -229,7 +236,8 @@ class VirtualPixhawk:
             mav.robust_parsing = True
             if signing_key is not None:
                 enable_signing(mav, signing_key, signing_timestamp, link_id=i)
-            self.links[name] = Link(name, mav)
+            rates = LINK_RATES_HZ.get(name, DEFAULT_RATES_HZ)
+            self.links[name] = Link(name, mav, StreamScheduler(defaults=rates))
         self._builder = TelemetryBuilder(
             mavlink2.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
         )
@@ -240,7 +248,9 @@ class VirtualPixhawk:
         self.offboard = OffboardMonitor()
         self.navigator = Navigator()
         self.position = PositionControl()
-        self.trajectory = TrajectoryControl()  # position/velocity OFFBOARD
+        self.trajectory = TrajectoryControl()  # position/velocity OFFBOARD, POSCTL sticks
+        self.posctl = PosctlSticks()
+        self.sticks: Sticks | None = None  # newest MANUAL_CONTROL
         self._order = motor_order(cfg.motor_order, af.geometry)
         self.attitude = make_attitude_loop(cfg.attitude_loop, quad, self._order)
         self.mission = MissionServer(cfg.system_id, cfg.component_id)
@@ -542,6 +552,7 @@ class VirtualPixhawk:
                 self.attitude.reset()
             self.position.reset()
             self.trajectory.reset()
+            self.posctl.reset()
             home = self.home_enu if self.home_enu is not None else self.state.pos_enu_m
             self.navigator.enter(
                 cmdr.mode, self.state, home, self._p, self._takeoff_alt_amsl, self.origin
@@ -571,6 +582,15 @@ class VirtualPixhawk:
             return last.target if last is not None else self._idle(st)
         if r.landed and cmdr.mode in (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.AUTO_LOITER):
             return self._idle(st)
+        sticks = self.sticks
+        if (
+            cmdr.mode is FlightMode.POSCTL
+            and sticks is not None
+            and t - sticks.t_s <= self._p.get("COM_RC_LOSS_T", 0.5)
+        ):
+            yaw_ned = math.pi / 2.0 - st.euler_rad[2]
+            sp = self.posctl.setpoint(t, sticks, enu_to_ned(st.pos_enu_m), yaw_ned, self._p)
+            return self.trajectory.update(t, st, sp, self._p["MPC_THR_HOVER"], self._p)
         home = self.home_enu if self.home_enu is not None else st.pos_enu_m
         nav = self.navigator.update(t, st, home, self._p, r.landed, self.origin, self.home_geo)
         for seq in nav.reached:
@@ -637,7 +657,19 @@ class VirtualPixhawk:
             pos_horiz_accuracy_m=acc_h,
             pos_vert_accuracy_m=acc_v,
             state_known=self.state_known,
+            controls=self.controls,
+            pos_sp_ned_m=self._pos_sp_ned(),
         )
+
+    def _pos_sp_ned(self) -> Vec3:
+        """Position setpoint NED [m] of the position controller now (NaN: none)."""
+        mode = self.commander.mode
+        last = self.offboard.last
+        if not self.commander.armed:
+            return (math.nan, math.nan, math.nan)
+        if mode is FlightMode.OFFBOARD:
+            return last.pos_ned_m if isinstance(last, TrajectorySetpoint) else (math.nan,) * 3
+        return enu_to_ned(self.navigator.hold_enu_m)
 
     def _telemetry(self, t: float) -> None:
         self._flush_events()
@@ -746,6 +778,15 @@ class VirtualPixhawk:
             M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
         ):
             self._on_position_target(msg, src)
+        elif mid == M.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            if msg.target in (0, self.cfg.system_id):
+                sticks = parse_manual_control(self.t_s, msg.x, msg.y, msg.z, msg.r)
+                if sticks is None:
+                    _counter(self.counts, "manual_control_rejected")
+                else:
+                    self.sticks = sticks
+            else:
+                _counter(self.counts, "wrong_target")
         elif mid in param_handler.PARAM_MSG_IDS:
             if self._addressed_to_us(msg):
                 param_handler.handle(self, ln, msg)
@@ -869,10 +910,10 @@ class VirtualPixhawk:
 
     # ----------------------------------------------------------------- commands
     def _on_command(self, ln: Link, msg, src: tuple[int, int]) -> None:
-        w0, n = self._cmd_window
+        w0, n = ln.cmd_window
         window = int(self.t_s)
         n = n + 1 if window == w0 else 1
-        self._cmd_window = (window, n)
+        ln.cmd_window = (window, n)  # per link: a flood on one link never blocks another
         _counter(self.counts, "commands")
         if n > self.cfg.max_commands_per_s:
             _counter(self.counts, "command_flood_dropped")

@@ -92,7 +92,13 @@ def default_param_defs(hover_throttle: float, airframe_id: int = 4001) -> list[P
         ParamDef("RTL_CONE_ANG", 45, i, 0, 90, "[deg] RTL cone half-angle (0 = no cone)"),
         ParamDef("RTL_RETURN_ALT", 30.0, r, 0.0, 150.0, "[m] RTL return altitude"),
         ParamDef("SYS_AUTOSTART", airframe_id, i, 0, 9999999, "airframe id"),
-    ] + inner_loop_param_defs()
+    ] + _merge_defs(inner_loop_param_defs(), px4_flight_param_defs())
+
+
+def _merge_defs(first: list[ParamDef], second: list[ParamDef]) -> list[ParamDef]:
+    """``first`` plus the definitions of ``second`` whose names ``first`` lacks."""
+    names = {d.name for d in first}
+    return first + [d for d in second if d.name not in names]
 
 
 def float_to_wire(value: float, param_type: int) -> float:
@@ -262,3 +268,121 @@ def inner_loop_param_defs() -> list[ParamDef]:
     for name, (lo, hi, text) in ranges.items():
         defs.append(ParamDef(name, d[name], r, lo, hi, text))
     return defs
+
+
+def px4_flight_param_defs() -> list[ParamDef]:
+    """PX4 v1.14.3 parameters that shape flight behaviour or that MAVSDK, QGC and our
+    daemon read, with the values PX4 v1.14.3 SIH reports (read over MAVLink from the
+    bundled SITL, ``tests/conformance/test_params.py``). Stored, listed, read and set as
+    on PX4; the ones the virtual Pixhawk's controllers use are listed in
+    ``docs/virtual-pixhawk.md`` (the others only store their value)."""
+    i, r = PARAM_TYPE_INT32, PARAM_TYPE_REAL32
+    return [
+        ParamDef("COM_ARM_WO_GPS", 1, i),
+        ParamDef("COM_DL_LOSS_T", 40, i),
+        ParamDef("COM_FAIL_ACT_T", 5, r),
+        ParamDef("COM_POSCTL_NAVL", 0, i),
+        ParamDef("COM_RC_IN_MODE", 1, i),
+        ParamDef("COM_RCL_EXCEPT", 0, i),
+        ParamDef("COM_TAKEOFF_ACT", 0, i),
+        ParamDef("COM_LOW_BAT_ACT", 2, i),
+        ParamDef("COM_ARM_AUTH_REQ", 0, i),
+        ParamDef("COM_RC_LOSS_T", 2, r),
+        ParamDef("MPC_ACC_HOR", 3, r),
+        ParamDef("MPC_ACC_HOR_MAX", 5, r),
+        ParamDef("MPC_ACC_DOWN_MAX", 3, r),
+        ParamDef("MPC_ACC_UP_MAX", 4, r),
+        ParamDef("MPC_JERK_AUTO", 4, r),
+        ParamDef("MPC_JERK_MAX", 8, r),
+        ParamDef("MPC_LAND_ALT1", 10, r),
+        ParamDef("MPC_LAND_ALT2", 5, r),
+        ParamDef("MPC_LAND_ALT3", 1, r),
+        ParamDef("MPC_LAND_CRWL", 0.3, r),
+        ParamDef("MPC_MAN_TILT_MAX", 35, r),
+        ParamDef("MPC_MAN_Y_MAX", 150, r),
+        ParamDef("MPC_POS_MODE", 4, i),
+        ParamDef("MPC_THR_MAX", 1, r),
+        ParamDef("MPC_THR_MIN", 0.12, r),
+        ParamDef("MPC_TILTMAX_AIR", 45, r),
+        ParamDef("MPC_TILTMAX_LND", 12, r),
+        ParamDef("MPC_TKO_RAMP_T", 3, r),
+        ParamDef("MPC_VEL_MANUAL", 10, r),
+        ParamDef("MPC_XY_CRUISE", 5, r),
+        ParamDef("MPC_XY_P", 0.95, r),
+        ParamDef("MPC_XY_VEL_P_ACC", 1.8, r),
+        ParamDef("MPC_XY_VEL_I_ACC", 0.4, r),
+        ParamDef("MPC_XY_VEL_D_ACC", 0.2, r),
+        ParamDef("MPC_Z_P", 1, r),
+        ParamDef("MPC_Z_VEL_P_ACC", 4, r),
+        ParamDef("MPC_Z_VEL_I_ACC", 2, r),
+        ParamDef("MPC_Z_VEL_D_ACC", 0, r),
+        ParamDef("MPC_Z_V_AUTO_UP", 3, r),
+        ParamDef("MPC_Z_V_AUTO_DN", 1.5, r),
+        ParamDef("MPC_YAWRAUTO_MAX", 45, r),
+        ParamDef("MPC_HOLD_DZ", 0.1, r),
+        ParamDef("MPC_HOLD_MAX_XY", 0.8, r),
+        ParamDef("MPC_HOLD_MAX_Z", 0.6, r),
+        ParamDef("MPC_USE_HTE", 1, i),
+        ParamDef("MPC_THR_CURVE", 0, i),
+        ParamDef("MC_ROLL_P", 6.5, r),
+        ParamDef("MC_PITCH_P", 6.5, r),
+        ParamDef("MC_YAW_P", 2.8, r),
+        ParamDef("MC_YAW_WEIGHT", 0.4, r),
+        ParamDef("MC_ROLLRATE_P", 0.15, r),
+        ParamDef("MC_ROLLRATE_I", 0.2, r),
+        ParamDef("MC_ROLLRATE_D", 0.003, r),
+        ParamDef("MC_PITCHRATE_P", 0.15, r),
+        ParamDef("MC_PITCHRATE_I", 0.2, r),
+        ParamDef("MC_PITCHRATE_D", 0.003, r),
+        ParamDef("MC_YAWRATE_P", 0.2, r),
+        ParamDef("MC_YAWRATE_I", 0.1, r),
+        ParamDef("MC_YAWRATE_D", 0, r),
+        ParamDef("MC_ROLLRATE_MAX", 220, r),
+        ParamDef("MC_PITCHRATE_MAX", 220, r),
+        ParamDef("MC_YAWRATE_MAX", 200, r),
+        ParamDef("MC_AIRMODE", 0, i),
+        ParamDef("NAV_MC_ALT_RAD", 0.8, r),
+        ParamDef("NAV_DLL_ACT", 0, i),
+        ParamDef("NAV_RCL_ACT", 2, i),
+        ParamDef("NAV_LOITER_RAD", 80, r),
+        ParamDef("NAV_FORCE_VT", 1, i),
+        ParamDef("RTL_DESCEND_ALT", 10, r),
+        ParamDef("RTL_LAND_DELAY", 0, r),
+        ParamDef("RTL_MIN_DIST", 10, r),
+        ParamDef("RTL_TYPE", 0, i),
+        ParamDef("GF_ACTION", 2, i),
+        ParamDef("GF_MAX_HOR_DIST", 0, r),
+        ParamDef("GF_MAX_VER_DIST", 0, r),
+        ParamDef("GF_SOURCE", 0, i),
+        ParamDef("GF_PREDICT", 0, i),
+        ParamDef("GF_ALTMODE", 0, i),
+        ParamDef("LNDMC_ALT_MAX", -1, r),
+        ParamDef("LNDMC_Z_VEL_MAX", 0.25, r),
+        ParamDef("LNDMC_XY_VEL_MAX", 1.5, r),
+        ParamDef("LNDMC_ROT_MAX", 20, r),
+        ParamDef("MIS_DIST_1WP", 900, r),
+        ParamDef("MIS_YAW_TMT", -1, r),
+        ParamDef("MIS_YAW_ERR", 12, r),
+        ParamDef("SYS_AUTOCONFIG", 0, i),
+        ParamDef("SYS_FAILURE_EN", 1, i),
+        ParamDef("SYS_HITL", 0, i),
+        ParamDef("SYS_MC_EST_GROUP", 2, i),
+        ParamDef("CAL_ACC0_ID", 1310988, i),
+        ParamDef("CAL_GYRO0_ID", 1310988, i),
+        ParamDef("CAL_MAG0_ID", 197388, i),
+        ParamDef("MAV_COMP_ID", 1, i),
+        ParamDef("MAV_TYPE", 2, i),
+        ParamDef("BAT1_N_CELLS", 4, i),
+        ParamDef("BAT1_CAPACITY", -1, r),
+        ParamDef("BAT1_V_CHARGED", 4.05, r),
+        ParamDef("BAT1_V_EMPTY", 3.6, r),
+        ParamDef("BAT_LOW_THR", 0.15, r),
+        ParamDef("BAT_CRIT_THR", 0.07, r),
+        ParamDef("BAT_EMERGEN_THR", 0.05, r),
+        ParamDef("HTE_HT_NOISE", 0.0036, r),
+        ParamDef("HTE_THR_RANGE", 0.2, r),
+        ParamDef("CBRK_SUPPLY_CHK", 894281, i),
+        ParamDef("CBRK_USB_CHK", 197848, i),
+        ParamDef("EKF2_HGT_REF", 1, i),
+        ParamDef("EKF2_GPS_CTRL", 7, i),
+    ]
