@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_sim.py [--duration 30] [--repeats 3] [--kernel auto]
 [--loop own|px4]``, or ``python benchmarks/bench_sim.py --cli [--loop px4] [--repeats 3]``
-for what users run.
+for what users run; ``--startup`` prints the CPU time of each start-up stage.
 
 ``--cli`` times the command itself, ``sitl-plant sim SCENARIO --loop LOOP --json`` in a
 fresh process, end to end (wall and CPU time of the child, Python start-up included), and
@@ -160,6 +160,46 @@ def _cli(args) -> None:
     )
 
 
+def _startup_breakdown() -> None:
+    """CPU time of each start-up stage of ``sitl-plant sim step --loop px4`` (one process).
+
+    Run it in a fresh interpreter (``--startup``): stages already imported cost nothing.
+    """
+    import resource
+
+    def cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    marks = [("interpreter and this script", cpu())]
+    import numpy  # noqa: F401
+
+    marks.append(("numpy", cpu()))
+    import sitl_plant.cli  # noqa: F401
+    import sitl_plant.commands.sim as sim_cmd
+
+    marks.append(("CLI and simulation modules", cpu()))
+    import numba  # noqa: F401
+
+    marks.append(("numba", cpu()))
+    import sitl_plant._kernel_numba  # noqa: F401
+
+    marks.append(("compiled kernel from numba's cache", cpu()))
+    cfg = load_quad_config()
+    scen = load_scenario("step")
+    marks.append(("config and scenario", cpu()))
+    sim_cmd.warm_up(scen, cfg, "px4")
+    marks.append(("PX4-loop imports (pymavlink dialect, daemon)", cpu()))
+    simulate(scen, cfg, "smc-nn", loop="px4")
+    marks.append(("closed loop (26 s, smc-nn, --loop px4)", cpu()))
+    prev = 0.0
+    print("CPU [s] per stage:")
+    for name, c in marks:
+        print(f"  {name:48s} {c - prev:6.3f}")
+        prev = c
+    print(f"  {'total':48s} {prev:6.3f}  (interpreter exit not included)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
@@ -169,7 +209,11 @@ def main() -> None:
     ap.add_argument("--loop", choices=("own", "px4"), default="own", help="closed loop")
     ap.add_argument("--cli", action="store_true", help="time the sitl-plant sim command")
     ap.add_argument("--controller", default=None, help="--cli: controller (default scenario's)")
+    ap.add_argument("--startup", action="store_true", help="CPU of each start-up stage")
     args = ap.parse_args()
+    if args.startup:
+        _startup_breakdown()
+        return
     if args.cli:
         _cli(args)
         return
