@@ -145,3 +145,31 @@ def test_unflyable_scenario_is_a_clear_error_not_a_traceback(capsys, tmp_path):
         assert main([cmd, str(p)]) == 2
         err = capsys.readouterr().err
         assert f"sitl-plant {cmd}: cannot fly scenario 'gs': " in err and "home" in err
+
+
+def test_sim_loop_px4_json(capsys):
+    # GIVEN the product loop WHEN sim --loop px4 --json THEN one object, loop "px4", with
+    # the closed loop's timing apart from the start-up
+    assert main(["sim", "step", "--controller", "smc-nn", "--loop", "px4", "--json", *SHORT]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["loop"] == "px4" and out["status"] == "ok"
+    assert out["startup_s"] >= 0.0 and out["loop_cpu_s"] > 0.0 and out["wall_time_s"] > 0.0
+    assert out["metrics"]["z"]["overshoot_pct"] is not None
+
+
+def test_sim_loop_px4_table_has_no_thesis_column(capsys):
+    assert main(["sim", "step", "--loop", "px4", *SHORT]) == 0
+    out = capsys.readouterr().out
+    assert "[loop px4]" in out and "Table 4.3" not in out and "start-up" in out
+
+
+def test_compare_loop_both_has_both_columns(capsys):
+    assert main(["compare", "step", "--loop", "both", "--json", *SHORT]) in (0, 1)
+    res = json.loads(capsys.readouterr().out)["results"]
+    loops = {(r["controller"], r["loop"]) for r in res}
+    assert ("smc-nn", "own") in loops and ("smc-nn", "px4") in loops
+
+
+def test_sim_unknown_loop_rejected():
+    with pytest.raises(SystemExit):
+        main(["sim", "step", "--loop", "ardupilot"])
