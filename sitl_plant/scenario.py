@@ -55,8 +55,16 @@ class World:
         Rotor lag T_m [s]; None = the airframe's.
     ground : bool
         Ground plane at z = 0.
-    sensors : "ideal"
-        Sensor profile; "ideal" feeds the true state to the controller.
+    sensors : "ideal" | "default" | "gazebo"
+        "ideal" feeds the true state to the controller; any other
+        :data:`sitl_plant.sensors.PROFILES` profile samples the plant's sensors at
+        ``sensor_rate_hz`` (GPS at 10 Hz, no delay: ``sitl-plant run``'s defaults) and
+        feeds the virtual Pixhawk's estimator (:mod:`sitl_plant.vehicle.estimator`),
+        whose estimate the controller (and, with ``--loop px4``, the inner loop) sees.
+    seed : int
+        Noise seed of the sensors.
+    sensor_rate_hz : float
+        IMU/baro/mag sample rate [Hz] (HIL_SENSOR's 250 Hz).
     wind_force_enu_n : Vec3
         Constant external force [N], ENU, from t = 0 (the "wind" of step-wind).
     torque_flu_n_m : Vec3
@@ -70,7 +78,9 @@ class World:
     inertia_scale: float = field(default=1.0, metadata=POS)
     motor_time_constant_s: float | None = field(default=None, metadata=POS)
     ground: bool = True
-    sensors: Literal["ideal"] = "ideal"
+    sensors: Literal["ideal", "default", "gazebo"] = "ideal"
+    seed: int = 0
+    sensor_rate_hz: float = field(default=250.0, metadata={"gt": 0.0, "le": 1000.0})
     wind_force_enu_n: Vec3 = ZERO3
     torque_flu_n_m: Vec3 = ZERO3
     gusts: tuple[Gust, ...] = ()

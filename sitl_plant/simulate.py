@@ -13,6 +13,11 @@
         -> PX4 v1.14 inner loop (:mod:`sitl_plant.px4_model`, as the virtual Pixhawk)
         -> motor commands [0, 1] -> the plant's HIL motor mapping -> plant
 
+With ``world.sensors`` other than "ideal" both loops see the virtual Pixhawk's estimate
+instead of the truth (:class:`StateObserver`: the plant's sensors at
+``world.sensor_rate_hz`` and 10 Hz GPS into :class:`sitl_plant.vehicle.estimator.Estimator`,
+aligned and converged on the hovering vehicle, held, before the run starts).
+
 In the product loop the position loop runs at ``scenario.offboard_rate_hz`` (the
 daemon's 100 Hz) and the inner loop at ``scenario.inner_rate_hz`` (PX4 SITL's 250 Hz),
 each holding its output in between; the setpoint takes effect at once (no link latency).
@@ -40,6 +45,7 @@ measure it around :func:`simulate`. It ends with an explicit :attr:`SimResult.st
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 from dataclasses import dataclass, field
@@ -59,6 +65,88 @@ from sitl_plant.scenario import Scenario, build_environment, build_plant_params
 
 #: The two closed loops (see the module docstring).
 LOOPS = ("own", "px4")
+#: Shortest and longest estimator pre-roll on the held vehicle before a run [s].
+ESTIMATOR_PREROLL_MIN_S = 10.0
+ESTIMATOR_PREROLL_MAX_S = 60.0
+
+
+class StateObserver:
+    """What the controller sees: the true state, or the virtual Pixhawk's estimate.
+
+    ``observe(k, t_s, state)`` is called every plant step ``k`` that needs a state; with
+    sensors it samples them every ``ratio`` plant steps (updating the estimate) and
+    returns the newest estimate in between (zero-order hold, as a 250 Hz autopilot).
+    The estimate's time is replaced by the simulation time ``t_s``.
+    """
+
+    def __init__(self, scenario: Scenario, params: dynamics.PlantParams, state) -> None:
+        w = scenario.world
+        self.ideal = w.sensors == "ideal"
+        self._vs = None
+        if self.ideal:
+            return
+        from sitl_plant.sensors import PROFILES, SensorConfig, SensorSuite
+        from sitl_plant.vehicle.estimator import Estimator, EstimatorConfig
+
+        self.ratio = max(1, round(1.0 / (w.sensor_rate_hz * scenario.plant_dt_s)))
+        period = self.ratio * scenario.plant_dt_s
+        sc = SensorConfig()
+        self.suite = SensorSuite(PROFILES[w.sensors], sc, np.random.default_rng(w.seed), period)
+        self.est = Estimator(
+            EstimatorConfig(
+                home_lat_deg=sc.home_lat_deg, home_lon_deg=sc.home_lon_deg, home_alt_m=sc.home_alt_m
+            )
+        )
+        self.params = params
+        # pre-roll: the vehicle held at its start (rest, rotors carrying the weight) until
+        # the estimate is valid, so the run starts with a converged estimator
+        self.t0 = 0.0
+        held = dynamics.PlantState(**{**_state_fields(state), "vel_enu_m_s": (0.0, 0.0, 0.0)})
+        t = 0.0
+        while t < ESTIMATOR_PREROLL_MAX_S:
+            self._sample(t, held)
+            out = self.est.output()
+            if out.position_valid and out.velocity_valid and t >= ESTIMATOR_PREROLL_MIN_S:
+                break
+            t += period
+        if t >= ESTIMATOR_PREROLL_MAX_S:
+            raise ValueError(
+                f"estimator not valid after {ESTIMATOR_PREROLL_MAX_S:g} s of pre-roll "
+                f"(sensors {w.sensors!r})"
+            )
+        self.t0 = t + period  # sensor clock = sim time + t0
+
+    def _sample(self, t_sensor: float, state) -> None:
+        from sitl_plant.sensors import Truth
+
+        vs = dynamics.to_vehicle_state(state)
+        truth = Truth(
+            t_sensor,
+            vs.pos_enu_m,
+            vs.vel_enu_m_s,
+            vs.q_flu_to_enu,
+            vs.rate_flu_rad_s,
+            dynamics.specific_force_flu(self.params, state),
+        )
+        fix = self.suite.gps(truth)
+        if fix is not None:
+            self.est.update_gps(fix)
+        self.est.update_sensors(self.suite.sample(truth))
+
+    def observe(self, k: int, t_s: float, state):
+        """The state the controller acts on at plant step ``k`` (sim time ``t_s``)."""
+        if self.ideal:
+            return dynamics.to_vehicle_state(state)
+        if k % self.ratio == 0 or self._vs is None:
+            self._sample(t_s + self.t0, state)
+            vs = self.est.output().to_vehicle_state()
+            self._vs = dataclasses.replace(vs, t_s=t_s)
+        return self._vs
+
+
+def _state_fields(state) -> dict:
+    return {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
+
 
 #: Position error [m] beyond which a run is declared diverged.
 DIVERGED_ERROR_M = 50.0
@@ -215,13 +303,14 @@ def simulate(
     ratio = max(1, round(1.0 / (scenario.control_rate_hz * dt)))
     n_steps = round(scenario.duration_s / dt)
     state = dynamics.initial_state(hold.pos_enu_m, hold.yaw_rad, hover=True, params=params)
+    observer = StateObserver(scenario, params, state)
+    observe, ideal = observer.observe, observer.ideal
     sample = mission_ref.sample
     update = ctrl.update
     allocate = allocator.allocate
     plant_step = dynamics.step
     disturbance_at = environment.disturbance_at
     to_vehicle_state = dynamics.to_vehicle_state
-    isfinite = math.isfinite
     log = _LogBuffers(n_steps // (ratio * log_every) + 1)
     rotor: RotorCommand | None = None  # set on the first step (k = 0 is a control step)
     k_end = n_steps
@@ -231,7 +320,7 @@ def simulate(
     for k in range(n_steps):
         t = k * dt
         if k % ratio == 0:
-            vs = to_vehicle_state(state)  # ideal sensors: the true state
+            vs = observe(k, t, state)  # the truth (ideal sensors) or the estimate
             ref = sample(t_mission0 + t)
             out = update(t, vs, ref)
             if not (out.attitude.valid and out.torque.valid):
@@ -241,18 +330,23 @@ def simulate(
             rotor = allocate(out.torque)
             if (k // ratio) % log_every == 0:
                 log.add(t, vs, ref, out, rotor, state.omega_rpm)
-            px, py, pz = vs.pos_enu_m
-            rx, ry, rz = ref.pos_enu_m
-            err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
-            qw, qx, qy, qz = vs.q_flu_to_enu
-            if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+            if _diverged(vs if ideal else to_vehicle_state(state), ref):
                 status = "diverged"
-                message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                message = f"position error > {DIVERGED_ERROR_M:g} m or tilt > 90 deg at t={t:.3f} s"
                 k_end = k
                 break
         state = plant_step(params, state, rotor, dt, disturbance_at(t))
     sim_time = k_end * dt
     return _result(scenario, ctrl.name, status, message, sim_time, lead, hold, t_metrics_end, log)
+
+
+def _diverged(vs, ref) -> bool:
+    """Non-finite or far-off true position, or a tilt past 90 deg."""
+    px, py, pz = vs.pos_enu_m
+    rx, ry, rz = ref.pos_enu_m
+    err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
+    qw, qx, qy, qz = vs.q_flu_to_enu
+    return not (math.isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5)
 
 
 def _result(scenario, name, status, message, sim_time, lead, hold, t_metrics_end, log, loop="own"):
@@ -320,12 +414,13 @@ def _simulate_px4(
     ratio_inner = max(1, round(1.0 / (scenario.inner_rate_hz * dt)))
     n_steps = round(scenario.duration_s / dt)
     state = dynamics.initial_state(hold.pos_enu_m, hold.yaw_rad, hover=True, params=params)
+    observer = StateObserver(scenario, params, state)
+    observe, ideal = observer.observe, observer.ideal
     sample = mission_ref.sample
     plant_step = dynamics.step
     disturbance_at = environment.disturbance_at
     to_vehicle_state = dynamics.to_vehicle_state
     motor = af.motor
-    isfinite = math.isfinite
     log = _LogBuffers(n_steps // (ratio_pos * log_every) + 1)
     target = None
     rotor: RotorCommand | None = None
@@ -339,7 +434,7 @@ def _simulate_px4(
         t = k * dt
         pos_step = k % ratio_pos == 0
         if pos_step:  # the daemon: state -> position loop -> SET_ATTITUDE_TARGET
-            vs = to_vehicle_state(state)  # ideal sensors: the true state
+            vs = observe(k, t, state)  # the truth (ideal sensors) or the estimate
             ref = sample(t_mission0 + t)
             cmd = position.update(t, vs, ref)
             if not cmd.valid:
@@ -358,7 +453,7 @@ def _simulate_px4(
                 target = osp.target
             internals = position.internals()
         if k % ratio_inner == 0 and target is not None:  # the vehicle: PX4 inner loop
-            vsi = vs if pos_step else to_vehicle_state(state)
+            vsi = vs if pos_step else observe(k, t, state)
             motors = inner.motor_outputs(t, vsi, target)
             rotor = rotor_command(ActuatorControls(t, motors, True), order, motor)
         if pos_step:
@@ -366,13 +461,9 @@ def _simulate_px4(
                 u1, tau = mixer.forward(rotor.omega_rpm)
                 out = ControlOutput(cmd, TorqueCommand(u1, tau), internals)
                 log.add(t, vs, ref, out, rotor, state.omega_rpm)
-            px, py, pz = vs.pos_enu_m
-            rx, ry, rz = ref.pos_enu_m
-            err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
-            qw, qx, qy, qz = vs.q_flu_to_enu
-            if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+            if _diverged(vs if ideal else to_vehicle_state(state), ref):
                 status = "diverged"
-                message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                message = f"position error > {DIVERGED_ERROR_M:g} m or tilt > 90 deg at t={t:.3f} s"
                 k_end = k
                 break
         state = plant_step(params, state, rotor, dt, disturbance_at(t))

@@ -103,3 +103,23 @@ def test_loop_px4_heavier_plant_costs_thrust(cfg):
 def test_unknown_loop(cfg):
     with pytest.raises(ValueError, match="loop"):
         simulate(load_scenario("step"), cfg, "smc", loop="ardupilot")
+
+
+@pytest.mark.parametrize("loop", ["own", "px4"])
+def test_default_sensors_feed_the_virtual_pixhawk_estimator(cfg, loop):
+    # GIVEN the default noise profile WHEN flying in process THEN the controller acts on
+    # the estimator's output (not the truth): the logged state is noisy, the flight holds
+    scen = load_scenario("step", ["duration_s=3.0", "world.sensors=default"])
+    r = simulate(scen, cfg, "smc-nn", loop=loop)
+    assert r.status == "ok"
+    ideal = simulate(load_scenario("step", ["duration_s=3.0"]), cfg, "smc-nn", loop=loop)
+    hold = r.log.t_s < r.onset_s
+    assert np.abs(ideal.log.pos_enu_m[ideal.log.t_s < ideal.onset_s] - r.hold_enu_m).max() < 1e-3
+    err = np.abs(r.log.pos_enu_m[hold] - r.hold_enu_m).max()
+    assert 1e-3 < err < 0.5
+    # reproducible with the seed, different with another
+    again = simulate(scen, cfg, "smc-nn", loop=loop)
+    assert np.array_equal(again.log.pos_enu_m, r.log.pos_enu_m)
+    other = simulate(load_scenario("step", ["duration_s=3.0", "world.sensors=default",
+                                            "world.seed=7"]), cfg, "smc-nn", loop=loop)  # fmt: skip
+    assert not np.array_equal(other.log.pos_enu_m, r.log.pos_enu_m)

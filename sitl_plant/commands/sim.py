@@ -92,6 +92,14 @@ def add_common_arguments(p: argparse.ArgumentParser, loops: tuple[str, ...] = LO
     p.add_argument("--plot", metavar="DIR", default=None, help="write PNG figures to DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object only")
     p.add_argument(
+        "--sensors",
+        choices=("ideal", "default", "gazebo"),
+        default=None,
+        help="sensor profile (default: the scenario's, ideal); not ideal: the controller "
+        "sees the virtual Pixhawk's estimator (same as scenario.world.sensors)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="sensor noise seed")
+    p.add_argument(
         "--loop",
         choices=loops,
         default="own",
@@ -104,6 +112,10 @@ def load_inputs(args: argparse.Namespace) -> tuple[QuadConfig, Scenario]:
     """Quad config and scenario with the ``--set`` overrides split between them."""
     quad_sets = [s for s in args.set if not s.startswith("scenario.")]
     scen_sets = [s[len("scenario.") :] for s in args.set if s.startswith("scenario.")]
+    if getattr(args, "sensors", None):
+        scen_sets.append(f"world.sensors={args.sensors}")
+    if getattr(args, "seed", None) is not None:
+        scen_sets.append(f"world.seed={args.seed}")
     scenario = load_scenario(args.scenario, scen_sets or None)
     # the mission's own gain overrides first, so that sim and `autopilot fly` agree
     config = load_quad_config(args.config, gain_overrides(scenario.mission) + quad_sets or None)
