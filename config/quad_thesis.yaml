@@ -78,8 +78,8 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     alpha_z: 1.5
     beta_xy: 1.5
     beta_z: 2.5
-    ki_xy: 0.5
-    ki_z: 1.0
+    ki_xy: 0.0
+    ki_z: 0.0
     int_max_xy: 3.0
     int_max_z: 4.0
     ref_acc_xy: 1.0
@@ -108,6 +108,11 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     predict_s: 0.15                     # state prediction horizon [s] (inner-loop lag + estimate delay)
     yaw_err_max_deg: 20.0               # yaw setpoint within 20 deg of the heading (no ground wind-up)
     vel_obs_omega: 3.0                  # velocity observer on the position estimate [rad/s] (0 = reported velocity)
+    dob_omega: 3.0                      # disturbance observer (3rd state), triple pole [rad/s]
+    dob_max: 3.0                        # |estimated disturbance| bound [m/s^2]
+    thrust_adapt_rate: 1.0               # thrust effectiveness rho learned from the vertical disturbance [1/s]
+    drag_gamma: 0.0                     # online linear-drag coefficient (eq. 3.2 -C_d/m x') learning rate
+    drag_max: 2.0                       # its bound [1/s]
     vert_acc_min_g: 0.5                 # o_z + g >= 0.5 g: no near-free-fall tilt swings
     use_integral: 1.0
     use_beta_nn: 1.0

@@ -65,3 +65,46 @@ def test_out_of_range_and_non_finite_inputs_are_safe():
     for bad in (0.0, 1.0, math.nan, -0.2, 0.99):
         with pytest.raises(ValueError):
             make_thrust_map(AF, bad)
+
+
+# ------------------------------------------------------------ the daemon's in-flight map
+def test_adaptive_map_is_pxs_linear_curve_through_the_hover_thrust():
+    from autopilot.thrust import make_adaptive_thrust_map
+
+    tm = make_adaptive_thrust_map(AF, 0.5, "MPC_THR_HOVER")
+    w = AF.weight_n
+    # PX4's convention: normalised thrust proportional to thrust, weight at the hover thrust
+    assert tm.thrust_norm(w) == pytest.approx(0.5, rel=1e-12)
+    assert tm.thrust_norm(1.2 * w) == pytest.approx(0.6, rel=1e-12)
+    assert tm.thrust_n(0.25) == pytest.approx(0.5 * w, rel=1e-12)
+    assert tm.max_thrust_n == pytest.approx(2.0 * w, rel=1e-12)
+    assert tm.thrust_norm(5.0 * w) == 1.0 and tm.thrust_norm(math.nan) == 0.0
+    assert tm.source == "MPC_THR_HOVER"
+
+
+def test_adaptive_map_learns_a_30_percent_wrong_hover_thrust_in_a_few_seconds():
+    from autopilot.thrust import make_adaptive_thrust_map
+
+    # GIVEN MPC_THR_HOVER 0.5 on a vehicle that hovers at 0.65
+    tm = make_adaptive_thrust_map(AF, 0.5, "MPC_THR_HOVER")
+    true_hover = 0.65
+    v, t, dt = 0.0, 0.0, 0.01
+    # WHEN it flies 4 s on a thrust that a crude altitude hold produces
+    while t < 4.0:
+        u = tm.thrust_norm(AF.weight_n * (1.0 - 0.5 * v))
+        tm.observe(t, v, 1.0, u, True)
+        v += 9.81 * (u / true_hover - 1.0) * dt
+        t += dt
+    # THEN the map's hover thrust is the truth, and the weight maps onto it
+    assert tm.hover_thrust_norm == pytest.approx(true_hover, rel=0.01)
+    assert tm.thrust_norm(AF.weight_n) == pytest.approx(true_hover, rel=0.01)
+    assert tm.source == "MPC_THR_HOVER+estimate"
+
+
+def test_adaptive_map_does_not_learn_on_the_ground():
+    from autopilot.thrust import make_adaptive_thrust_map
+
+    tm = make_adaptive_thrust_map(AF, 0.5)
+    for k in range(300):
+        tm.observe(k * 0.01, 0.0, 1.0, 0.2, False)
+    assert tm.hover_thrust_norm == 0.5 and tm.source == "config"

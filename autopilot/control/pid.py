@@ -25,11 +25,17 @@ import math
 
 from autopilot.config import QuadConfig
 from autopilot.control.base import Cascade
+from autopilot.control.se3 import limit_yaw
 from autopilot.control.smc import _finite_or, nominal_limits, thrust_and_tilt
 from autopilot.frames import euler_rates_from_body_rates, wrap_pi
 from autopilot.types import AttitudeCommand, Reference, TorqueCommand, VehicleState
 
 _isfinite = math.isfinite
+
+#: The yaw setpoint is kept within this of the measured heading [deg] (product loop: a
+#: vehicle on the ground cannot turn, and PX4 winds up its yaw-rate integrator and gives
+#: collective thrust away to the unreachable yaw torque; see ``se3.limit_yaw``).
+YAW_ERR_MAX_DEG = 20.0
 
 
 def _clip(v: float, lim: float) -> float:
@@ -99,13 +105,14 @@ class PidPositionController:
         a_x = rax + kp[0] * e[0] + ki[0] * integ[0] + kd[0] * de[0]
         a_y = ray + kp[1] * e[1] + ki[1] * integ[1] + kd[1] * de[1]
         a_z = raz + kp[2] * e[2] + ki[2] * integ[2] + kd[2] * de[2]
+        psi_d = limit_yaw(reference.yaw_rad, state.euler_rad[2], math.radians(YAW_ERR_MAX_DEG))
         u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(
             self.mass_kg,
             self.g_m_s2,
             a_x,
             a_y,
             a_z,
-            reference.yaw_rad,
+            psi_d,
             self.tilt_max_rad,
             self.thrust_min_n,
             self.thrust_max_n,
@@ -114,9 +121,9 @@ class PidPositionController:
         thrust_sat = u1 >= self.thrust_max_n or u1 <= self.thrust_min_n
         self._saturated = (tilt_sat, tilt_sat, thrust_sat)
         self._internals = {"i_x": integ[0], "i_y": integ[1], "i_z": integ[2]}
-        if not _isfinite(u1 + phi_d + theta_d + reference.yaw_rad):
+        if not _isfinite(u1 + phi_d + theta_d + psi_d):
             return AttitudeCommand(self.mass_kg * self.g_m_s2, (0.0, 0.0, 0.0), valid=False)
-        return AttitudeCommand(u1, (phi_d, theta_d, reference.yaw_rad))
+        return AttitudeCommand(u1, (phi_d, theta_d, psi_d))
 
 
 class PidAttitudeController:

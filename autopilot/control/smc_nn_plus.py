@@ -154,6 +154,11 @@ class SmcNnPlusGains:
     tilt_margin_deg: float = _f(0.5, _NONNEG)
     predict_s: float = _f(0.0, _NONNEG)
     vel_obs_omega: float = _f(0.0, _NONNEG)
+    dob_omega: float = _f(0.0, _NONNEG)
+    thrust_adapt_rate: float = _f(0.0, _NONNEG)
+    drag_gamma: float = _f(0.0, _NONNEG)
+    drag_max: float = _f(2.0, _NONNEG)
+    dob_max: float = _f(3.0, _POS)
     yaw_err_max_deg: float = _f(0.0, {"ge": 0.0, "le": 180.0})
     vert_acc_min_g: float = _f(0.5, {"gt": 0.0, "le": 1.0})
     use_integral: float = _f(1.0, _FLAG)
@@ -423,6 +428,7 @@ class _Axis:
     __slots__ = (
         "ref", "alpha0", "beta0", "ki", "lim", "ga", "gb", "alo", "ahi", "blo", "bhi",
         "leak", "kind", "nn_a", "band", "hold", "out_s", "alpha", "beta", "sigma", "sat",
+        "vd",
     )  # fmt: skip
 
     def __init__(
@@ -458,6 +464,7 @@ class _Axis:
     def reset(self) -> None:
         """Nominal alpha, beta; sigma = 0; a fresh reference plan."""
         self.alpha, self.beta, self.sigma, self.sat = self.alpha0, self.beta0, 0.0, 0
+        self.vd = 0.0
         self.out_s = 0.0  # time the error has been beyond the band [s]
         self.ref.reset()
 
@@ -487,6 +494,7 @@ class _Axis:
             vd, ad = v_r + lead * a_r, a_r
         else:
             xd, vd, ad = p_r, v_r, a_r
+        self.vd = vd  # the shaped reference velocity (drag feed-forward)
         e = xd - x  # eq. 3.3 error, e = x_d - x
         de = vd - v
         k_i = self.ki
@@ -552,11 +560,21 @@ class SmcNnPlusPosition:
             raise ValueError("extra_gains.smc_nn_plus.tilt_margin_deg leaves no tilt")
         self.tilt_max_rad = math.radians(tilt_deg)
         self.predict_s = gains.predict_s
+        self.ref_acc_xy = gains.ref_acc_xy
         self.yaw_err_max = math.radians(gains.yaw_err_max_deg)
         # velocity observer on the position estimate (0 = use the reported velocity):
         # p' = v + L1 (p_m - p), v' = a + L2 (p_m - p), critically damped-ish (zeta 0.7)
         w = gains.vel_obs_omega
-        self._obs_l1, self._obs_l2 = 1.4 * w, w * w
+        self._obs_l1, self._obs_l2, self._obs_l3 = 1.4 * w, w * w, 0.0
+        wd = gains.dob_omega
+        if wd > 0.0:
+            # disturbance observer: a third state b (the acceleration the model misses:
+            # attitude-estimate bias, thrust error, wind), triple pole at -dob_omega
+            self._obs_l1, self._obs_l2, self._obs_l3 = 3.0 * wd, 3.0 * wd * wd, wd**3
+        self.dob_max = gains.dob_max
+        self.drag_gamma = gains.drag_gamma if wd > 0.0 else 0.0
+        self.drag_max = gains.drag_max
+        self.thrust_adapt = gains.thrust_adapt_rate if wd > 0.0 else 0.0
         self.tan_tilt = math.tan(self.tilt_max_rad)
         self.oz_min = gains.vert_acc_min_g * self.g_m_s2  # floor on o_z + g [m/s^2]
         g = gains
@@ -616,7 +634,9 @@ class SmcNnPlusPosition:
             ax.reset()
         self._t_prev: float | None = None
         self._f_last = self.g_m_s2  # last commanded specific thrust U1 / m [m/s^2]
-        self._obs: list[float] | None = None  # observer state px, py, pz, vx, vy, vz
+        self._obs: list[float] | None = None  # observer p (3), v (3), b (3)
+        self.drag_per_s = 0.0  # learned linear drag k [1/s]: a_drag = -k v (eq. 3.2, 2.26)
+        self.thrust_gain = 1.0  # learned thrust effectiveness rho: specific thrust = rho U1/m
         self.att_ref.reset()
         self._internals: dict[str, float] = {}
 
@@ -682,17 +702,49 @@ class SmcNnPlusPosition:
             # velocity can carry a bias the position does not (PX4 SIH: 0.3 m/s for seconds)
             ob = self._obs
             if ob is None:
-                ob = self._obs = [px, py, pz, vx, vy, vz]
+                ob = self._obs = [px, py, pz, vx, vy, vz, 0.0, 0.0, 0.0]
             elif dt > 0.0:
-                l1 = self._obs_l1
+                l1, l3 = self._obs_l1, self._obs_l3
                 rx, ry, rz = px - ob[0], py - ob[1], pz - ob[2]
                 ob[0] += dt * (ob[3] + l1 * rx)
                 ob[1] += dt * (ob[4] + l1 * ry)
                 ob[2] += dt * (ob[5] + l1 * rz)
-                ob[3] += dt * (acx + l2 * rx)
-                ob[4] += dt * (acy + l2 * ry)
-                ob[5] += dt * (acz + l2 * rz)
+                kd = self.drag_per_s  # the drag term of eq. 3.2, -C_d/m x', C_d/m learned
+                ob[3] += dt * (acx + ob[6] - kd * ob[3] + l2 * rx)
+                ob[4] += dt * (acy + ob[7] - kd * ob[4] + l2 * ry)
+                ob[5] += dt * (acz + ob[8] - kd * ob[5] + l2 * rz)
+                ta = self.thrust_adapt
+                if ta > 0.0 and l3 > 0.0:
+                    # move the lasting vertical disturbance into the thrust effectiveness
+                    # rho (a wrong hover thrust, a heavier vehicle: a scale on U1, which
+                    # then also scales the horizontal accelerations), keeping the model's
+                    # vertical acceleration unchanged by the transfer
+                    rho = self.thrust_gain
+                    fz = f * (1.0 - 2.0 * (qx * qx + qy * qy))
+                    if fz > 0.5 * self.g_m_s2:
+                        d_rho = dt * ta * ob[8] / self.g_m_s2
+                        new = min(2.0, max(0.5, rho + d_rho))
+                        ob[8] -= (new - rho) / rho * fz
+                        self.thrust_gain = new
+                gk = self.drag_gamma
+                if gk > 0.0:
+                    # gradient adaptation of k on the innovation: more deceleration than
+                    # modelled leaves the position behind the observer, r opposite to v
+                    vv = ob[3] * ob[3] + ob[4] * ob[4] + ob[5] * ob[5]
+                    k = kd - dt * gk * (rx * ob[3] + ry * ob[4] + rz * ob[5]) / (0.25 + vv)
+                    self.drag_per_s = (
+                        0.0 if k < 0.0 else (self.drag_max if k > self.drag_max else k)
+                    )
+                if l3 > 0.0:
+                    bm = self.dob_max
+                    for k, r in ((6, rx), (7, ry), (8, rz)):
+                        b = ob[k] + dt * l3 * r
+                        ob[k] = bm if b > bm else (-bm if b < -bm else b)
             vx, vy, vz = ob[3], ob[4], ob[5]
+            kd = self.drag_per_s
+            acx += ob[6] - kd * vx
+            acy += ob[7] - kd * vy
+            acz += ob[8] - kd * vz
         if lead > 0.0:
             # delay-aware: predict the state lead seconds ahead (the inner attitude loop's
             # lag and the estimate's delay) with that acceleration
@@ -703,9 +755,25 @@ class SmcNnPlusPosition:
                 pz + lead * vz + h * acz,
             )
             vx, vy, vz = vx + lead * acx, vy + lead * acy, vz + lead * acz
+        ob = self._obs
+        if ob is not None and self._obs_l3 > 0.0:
+            # the tilt budget left for a new horizontal plan: what the cone allows (with a
+            # 15 % margin for the feedback) less what the estimated disturbance takes,
+            # shared by x and y; a plan that fits it never meets the tilt limit
+            avail = 0.85 * self.g_m_s2 * self.tan_tilt - math.hypot(ob[6], ob[7])
+            acc = min(self.ref_acc_xy, max(0.2, avail * 0.7071))
+            ax.ref.acc_max = ay.ref.acc_max = acc
         o_x, s_x = ax.step(a0, b0, c0, px, vx, dt, flags, lead)
         o_y, s_y = ay.step(a1, b1, c1, py, vy, dt, flags, lead)
         o_z, s_z = az.step(a2, b2, c2, pz, vz, dt, flags, lead)
+        ob = self._obs
+        if ob is not None and self._obs_l3 > 0.0:
+            # cancel the estimated disturbance (the matched part of d(x) in eq. 3.1) and
+            # the learned drag along the reference velocity (feed-forward)
+            kd = self.drag_per_s
+            o_x += kd * ax.vd - ob[6]
+            o_y += kd * ay.vd - ob[7]
+            o_z += kd * az.vd - ob[8]
         antiwindup = self.antiwindup
         psi_d = limit_yaw(reference.yaw_rad, state.euler_rad[2], self.yaw_err_max)
         gm = self.g_m_s2
@@ -732,8 +800,9 @@ class SmcNnPlusPosition:
                 o_xc, o_yc = o_x, o_y
         else:
             o_xc, o_yc = o_x, o_y
+        rho = self.thrust_gain
         u1, phi_d, theta_d, phi_raw, theta_raw = thrust_and_tilt(  # eq. 3.16, 3.19
-            self.mass_kg,
+            self.mass_kg / rho,
             gm,
             o_xc,
             o_yc,
@@ -743,7 +812,7 @@ class SmcNnPlusPosition:
             self.thrust_min_n,
             self.thrust_max_n,
         )
-        self._f_last = u1 / self.mass_kg
+        self._f_last = u1 * rho / self.mass_kg
         tilt_cut = tilt_cut or phi_d != phi_raw or theta_d != theta_raw
         # per axis, the sign of the demand the tilt / thrust limits cut off (anti-windup)
         ax.sat = (1 if o_x > 0.0 else -1) if tilt_cut else 0
@@ -773,6 +842,12 @@ class SmcNnPlusPosition:
             "sigma_y": ay.sigma,
             "sigma_z": az.sigma,
         }
+        if ob is not None:
+            self._internals["dob_x"] = ob[6]
+            self._internals["dob_y"] = ob[7]
+            self._internals["dob_z"] = ob[8]
+            self._internals["drag_per_s"] = self.drag_per_s
+            self._internals["thrust_gain"] = self.thrust_gain
         return attitude_command(
             u1, (p, t, psi_d), (dp, dtt), (ddp, ddt), reference, self.mass_kg * self.g_m_s2
         )
