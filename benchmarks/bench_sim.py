@@ -4,7 +4,7 @@ Run: ``python benchmarks/bench_sim.py [--duration 30] [--repeats 3] [--kernel au
 [--loop own|px4]``, or ``python benchmarks/bench_sim.py --cli [--loop px4] [--repeats 3]``
 for what users run; ``--startup`` prints the CPU time of each start-up stage.
 
-``--cli`` times the command itself, ``sitl-plant sim SCENARIO --loop LOOP --json`` in a
+``--cli`` times the command itself, ``sitl-plant sim SCENARIO --loop LOOP --json --timing`` in a
 fresh process, end to end (wall and CPU time of the child, Python start-up included), and
 splits it with the command's own JSON into start-up (``startup_s``: imports, loading the
 numba kernel from its cache), the closed loop (``wall_time_s``) and the rest (Python's
@@ -121,7 +121,7 @@ def _cli(args) -> None:
     import sys
 
     cmd = [sys.executable, "-m", "sitl_plant.cli", "sim", args.scenario, "--loop", args.loop]
-    cmd += ["--json"]
+    cmd += ["--json", "--timing"]
     if args.controller:
         cmd += ["--controller", args.controller]
     env = dict(os.environ)

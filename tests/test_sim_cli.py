@@ -150,7 +150,8 @@ def test_unflyable_scenario_is_a_clear_error_not_a_traceback(capsys, tmp_path):
 def test_sim_loop_px4_json(capsys):
     # GIVEN the product loop WHEN sim --loop px4 --json THEN one object, loop "px4", with
     # the closed loop's timing apart from the start-up
-    assert main(["sim", "step", "--controller", "smc-nn", "--loop", "px4", "--json", *SHORT]) == 0
+    args = ["sim", "step", "--controller", "smc-nn", "--loop", "px4", "--json", "--timing"]
+    assert main([*args, *SHORT]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["loop"] == "px4" and out["status"] == "ok"
     assert out["startup_s"] >= 0.0 and out["loop_cpu_s"] > 0.0 and out["wall_time_s"] > 0.0
@@ -166,7 +167,7 @@ def test_sim_loop_px4_table_has_no_thesis_column(capsys):
 def test_compare_loop_both_has_both_columns(capsys):
     assert main(["compare", "step", "--loop", "both", "--json", *SHORT]) in (0, 1)
     res = json.loads(capsys.readouterr().out)["results"]
-    loops = {(r["controller"], r["loop"]) for r in res}
+    loops = {(r["controller"], r.get("loop", "own")) for r in res}
     assert ("smc-nn", "own") in loops and ("smc-nn", "px4") in loops
 
 

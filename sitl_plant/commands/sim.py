@@ -10,12 +10,16 @@
 
     {"scenario", "controller", "status", "sim_time_s", "wall_time_s",
      "metrics": {"x"|"y"|"z": {"reach_s", "overshoot_pct", "sse_m", "rms_m"}},
-     "max_tilt_deg", "chattering": {"U2", "U3", "U4"}, "loop", "startup_s", "loop_cpu_s"}
+     "max_tilt_deg", "chattering": {"U2", "U3", "U4"}}
+
+plus ``"loop": "px4"`` with ``--loop px4`` (absent: the own loop; the keys stay a subset of
+``autopilot fly --json``'s summary) and, with ``--timing``, ``"startup_s"`` and
+``"loop_cpu_s"``.
 
 ``wall_time_s`` is the closed loop's wall time (its real-time factor is
-``sim_time_s / wall_time_s``); ``startup_s`` is the one-off cost before it, from the import
-of this module (imports, loading the numba kernel from its cache); ``loop_cpu_s`` the
-loop's CPU time (robust to other processes on the cores). Python's own start-up
+``sim_time_s / wall_time_s``); ``startup_s`` is the one-off wall time before it, from the
+import of this module (imports, loading the numba kernel from its cache); ``loop_cpu_s``
+the loop's CPU time (robust to other processes on the cores). Python's own start-up
 comes on top; ``benchmarks/bench_sim.py --cli`` times the whole command.
 
 (``null`` for a reach never held, an axis without a step, or a non-finite number;
@@ -25,7 +29,7 @@ comes on top; ``benchmarks/bench_sim.py --cli`` times the whole command.
 ``--loop own`` (default, the thesis reproduction) flies the controller's own attitude loop
 and allocation; ``--loop px4`` the product loop: the position loop's SET_ATTITUDE_TARGET
 (the daemon's conversion) into the PX4 v1.14 inner-loop model the virtual Pixhawk runs
-(see :mod:`sitl_plant.simulate`). The JSON object then also has ``"loop"``.
+(see :mod:`sitl_plant.simulate`).
 
 ``--set key.path=value`` overrides the quad config (``config/quad_thesis.yaml``); a key
 starting with ``scenario.`` overrides the scenario file instead
@@ -99,6 +103,7 @@ def add_common_arguments(p: argparse.ArgumentParser, loops: tuple[str, ...] = LO
         "sees the virtual Pixhawk's estimator (same as scenario.world.sensors)",
     )
     p.add_argument("--seed", type=int, default=None, help="sensor noise seed")
+    p.add_argument("--timing", action="store_true", help="--json: add startup_s and loop_cpu_s")
     p.add_argument(
         "--loop",
         choices=loops,
@@ -164,7 +169,7 @@ def result_json(result: SimResult, wall_time_s: float) -> dict[str, Any]:
     return {
         "scenario": result.scenario,
         "controller": result.controller,
-        "loop": result.loop,
+        **({"loop": result.loop} if result.loop != "own" else {}),
         "status": result.status,
         "sim_time_s": result.sim_time_s,
         "wall_time_s": wall_time_s,
@@ -302,7 +307,7 @@ def main(args: argparse.Namespace) -> int:
         paths = write_plots(scenario, config, result, args.plot)
         print(f"wrote {len(paths)} figures to {args.plot}", file=sys.stderr)
     if args.json:
-        extra = {"startup_s": startup, "loop_cpu_s": loop_cpu}
+        extra = {"startup_s": startup, "loop_cpu_s": loop_cpu} if args.timing else {}
         print(json.dumps({**result_json(result, wall), **extra}))
     else:
         print(summary_line(result, wall, startup))
