@@ -7,8 +7,8 @@
 ``loop="px4"`` (the product loop: what ``autopilot fly`` flies through PX4)::
 
     environment -> plant -> state -> reference -> position loop
-        -> SET_ATTITUDE_TARGET (the daemon's conversion: tilt/thrust limits, the thrust
-           map calibrated by the vehicle's MPC_THR_HOVER)
+        -> SET_ATTITUDE_TARGET (the daemon's conversion: tilt/thrust limits, its adaptive
+           thrust map calibrated by the vehicle's MPC_THR_HOVER, in-flight hover estimate)
         -> the vehicle parses it (:func:`sitl_plant.vehicle.offboard.parse_set_attitude_target`)
         -> PX4 v1.14 inner loop (:mod:`sitl_plant.px4_model`, as the virtual Pixhawk)
         -> motor commands [0, 1] -> the plant's HIL motor mapping -> plant
@@ -376,7 +376,7 @@ def _simulate_px4(
     """The product loop (see the module docstring)."""
     from autopilot.daemon import offboard_quad_config
     from autopilot.link import codec as C
-    from autopilot.thrust import make_thrust_map
+    from autopilot.thrust import make_adaptive_thrust_map
     from sitl_plant.hil.codec import rotor_command
     from sitl_plant.vehicle.attitude import Px4InnerLoopControl
     from sitl_plant.vehicle.offboard import parse_set_attitude_target
@@ -392,9 +392,10 @@ def _simulate_px4(
     params = build_plant_params(scenario, config)
     environment = build_environment(scenario)
     mixer = Allocator(af)  # only to log the torques the rotor commands produce
-    # the daemon's conversion (autopilot.daemon.Daemon): thrust map from the vehicle's
-    # MPC_THR_HOVER (the virtual Pixhawk reports the nominal hover throttle), limits
-    thrust = make_thrust_map(af, af.hover_throttle, "MPC_THR_HOVER")
+    # the daemon's conversion (autopilot.daemon.Daemon._mission_setpoint): its adaptive
+    # thrust map calibrated by the vehicle's MPC_THR_HOVER (the virtual Pixhawk reports the
+    # nominal hover throttle) and fed every sent setpoint, and its setpoint limits
+    thrust = make_adaptive_thrust_map(af, af.hover_throttle, "MPC_THR_HOVER")
     limits = C.SetpointLimits(
         tilt_max_rad=math.radians(config.limits.tilt_max_deg),
         thrust_min_n=config.limits.thrust_min_frac * af.max_thrust_n,
@@ -445,6 +446,10 @@ def _simulate_px4(
             sp, _events = C.setpoint_from_command(
                 cmd, thrust.thrust_norm, limits, t_ms, vs.euler_rad[2], thrust.hover_thrust_norm
             )
+            phi, theta = vs.euler_rad[0], vs.euler_rad[1]
+            airborne = vs.pos_enu_m[2] > 0.3  # the daemon: 0.3 m above its take-off point
+            thrust.observe(t, vs.vel_enu_m_s[2], math.cos(phi) * math.cos(theta),
+                           sp.thrust_norm, airborne)  # fmt: skip
             prev = target.thrust_norm if target is not None else 0.0
             osp, _reason = parse_set_attitude_target(  # the vehicle receives it
                 t, t_ms, sp.type_mask, sp.q_frd_to_ned, sp.body_rate_frd_rad_s, sp.thrust_norm, prev
