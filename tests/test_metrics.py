@@ -79,3 +79,65 @@ def test_reach_time_is_a_clean_number_of_samples():
     err = np.where(t < 4.486, 0.5, 0.0)
     r = reach_time(t, err, 1.0, 0.02)
     assert r == 3.486 and repr(r) == "3.486"
+
+
+# ------------------------------------------------------------- product-loop step figures
+def _step_log():
+    """Hand-made log: hold at (0, 0, 2) with a 0.03 m square wave on x, step at t = 10 s to
+    (1, 1, 5); x rises to 1.15 at t = 12 s, falls to 1.05 at 12.5 s and stays there."""
+    t = np.round(np.arange(0, 2001) * 0.01, 9)  # 0 .. 20 s
+    p = np.zeros((t.size, 3))
+    p[:, 2] = 2.0
+    hold = t < 10.0
+    p[hold, 0] = np.where(np.floor(t[hold] * 2) % 2 == 0, 0.03, -0.03)
+    after = ~hold
+    ta = t[after] - 10.0
+    p[after, 0] = np.interp(ta, [0.0, 2.0, 2.5], [0.0, 1.15, 1.05])
+    p[after, 1] = np.interp(ta, [0.0, 1.0], [0.0, 1.0])
+    p[after, 2] = np.interp(ta, [0.0, 3.0], [2.0, 5.0])
+    e = np.zeros((t.size, 3))
+    e[:, 0] = np.radians(np.where(t < 11.0, 3.0, 0.0))
+    e[:, 1] = np.radians(np.where((t > 10.0) & (t < 10.5), 4.0, 0.0))
+    return t, p, e
+
+
+def test_step_hold_metrics_by_hand():
+    from autopilot.metrics import step_hold_metrics
+
+    t, p, e = _step_log()
+    m = step_hold_metrics(t, p, 10.0, (0.0, 0.0, 2.0), (1.0, 1.0, 5.0), euler_rad=e)
+    x, y, z = (m["axes"][k] for k in "xyz")
+    # overshoot: the largest excursion past the target along the step, in % of the step
+    assert x.overshoot_pct == pytest.approx(15.0, rel=1e-9)  # 1.15 on a 1 m step
+    assert y.overshoot_pct == 0.0 and z.overshoot_pct == 0.0
+    # settle: last entry into |target - pos| <= 0.10 m: x on its way down through 1.10 at
+    # 2.25 s (1.15 - 0.2 m/s x 0.25 s; the sample there or the next); y reaches 0.9 at
+    # 0.9 s; z (1 m/s from 2 to 5 m) reaches 4.9 at 2.9 s
+    assert x.settle_s == pytest.approx(2.255, abs=0.006)
+    assert y.settle_s == pytest.approx(0.9, abs=1e-9)
+    assert z.settle_s == pytest.approx(2.9, abs=0.011)
+    # hold: the 8 s before the step, a +-0.03 m square wave: RMS 0.03
+    assert x.hold_rms_m == pytest.approx(0.03, rel=1e-9)
+    assert y.hold_rms_m == 0.0 and z.hold_rms_m == 0.0
+    assert x.sse_m == pytest.approx(0.05, abs=1e-9)  # the last second at 1.05
+    # tilt: acos(cos phi cos theta), max over [onset - 8 s, end]: 3 deg and 4 deg at once
+    want = math.degrees(math.acos(math.cos(math.radians(3.0)) * math.cos(math.radians(4.0))))
+    assert m["max_tilt_deg"] == pytest.approx(want, rel=1e-9)
+
+
+def test_step_hold_metrics_window_and_errors():
+    from autopilot.metrics import step_hold_metrics
+
+    t, p, _ = _step_log()
+    # ending the window at 12.1 s: x (1.13) is outside the band at its end -> None
+    m = step_hold_metrics(t, p, 10.0, (0.0, 0.0, 2.0), (1.0, 1.0, 5.0), t_end_s=12.1)
+    assert m["axes"]["x"].settle_s is None and m["max_tilt_deg"] is None
+    with pytest.raises(ValueError, match="nothing between the onset"):
+        step_hold_metrics(t, p, 30.0, (0.0, 0.0, 2.0), (1.0, 1.0, 5.0))
+    with pytest.raises(ValueError, match=r"expected t \(N,\)"):
+        step_hold_metrics(t, p[:, :2], 10.0, (0.0, 0.0, 2.0), (1.0, 1.0, 5.0))
+    # no sample in the hold window: hold RMS is None, the rest is computed
+    late = t >= 9.995
+    m = step_hold_metrics(t[late], p[late], 10.0, (0.0, 0.0, 2.0), (1.0, 1.0, 5.0))
+    assert m["axes"]["y"].hold_rms_m is None
+    assert m["axes"]["y"].as_dict()["settle_s"] == pytest.approx(0.9, abs=1e-9)

@@ -102,6 +102,7 @@ def test_reference_model_jump_during_a_plan_stays_within_acc_max():
 def test_tilt_limit_is_a_cone_on_the_true_tilt(quad_config):
     # GIVEN a demand far away on x and y at once: both angles would clip at 40 deg (a true
     # tilt of 54 deg); the cone keeps the true tilt at 40 deg and the vertical demand
+    quad_config = _loose(quad_config)
     g = SmcNnPlusGains(use_smooth_ref=0.0)
     pos = SmcNnPlusPosition(quad_config, g)
     ref = Reference(0.0, (5.0, -5.0, 2.0))
@@ -121,6 +122,7 @@ def test_tilt_limit_is_a_cone_on_the_true_tilt(quad_config):
 
 def test_vertical_demand_floor_bounds_the_tilt_near_free_fall(quad_config):
     # GIVEN the reference 3 m below (the law asks for about free fall) and 5 cm aside
+    quad_config = _loose(quad_config)
     g = SmcNnPlusGains(use_smooth_ref=0.0)
     pos = SmcNnPlusPosition(quad_config, g)
     ref = Reference(0.0, (0.05, 0.0, -1.0))
@@ -273,111 +275,191 @@ def test_non_finite_state_is_invalid_and_does_not_poison_the_state(quad_config):
     assert out.attitude.valid and math.isfinite(out.attitude.thrust_n)
 
 
+# ----------------------------------------------------------------------------- product loop
+def test_yaw_setpoint_stays_within_its_limit_of_the_heading():
+    from autopilot.control.se3 import limit_yaw
+
+    lim = math.radians(20.0)
+    # 90 deg to go: the setpoint is 20 deg ahead of the heading, on the short side
+    assert limit_yaw(0.0, math.pi / 2, lim) == pytest.approx(math.pi / 2 - lim)
+    assert limit_yaw(math.pi / 2, 0.0, lim) == pytest.approx(lim)
+    # across +-pi: 170 deg -> -170 deg is a 20 deg turn, passed as it is
+    assert limit_yaw(math.radians(-170.0), math.radians(170.0), lim) == pytest.approx(
+        math.radians(-170.0)
+    )
+    assert limit_yaw(1.0, 0.0, 0.0) == 1.0  # 0 = no limit
+
+
+def test_tilt_budget_is_the_link_limit_less_the_margin(quad_config):
+    # GIVEN the configured limits.tilt_max_deg (12 deg, which the daemon clamps each angle
+    # to) and a far demand on x and y: the cone is 11.5 deg, so the clamp never acts
+    g = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
+    pos = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_smooth_ref=0.0))
+    out = pos.update(0.0, _state(), Reference(0.0, (5.0, -5.0, 2.0)))
+    phi, theta, _ = out.euler_rad
+    tilt = math.degrees(math.acos(math.cos(phi) * math.cos(theta)))
+    budget = quad_config.limits.tilt_max_deg - g.tilt_margin_deg
+    assert tilt == pytest.approx(budget, abs=1e-6)
+    assert max(abs(phi), abs(theta)) < math.radians(quad_config.limits.tilt_max_deg)
+
+
+def _loose(quad_config):
+    """The config with a 40.5 deg link limit: the 40 deg cone of the own-loop tests."""
+    return dataclasses.replace(
+        quad_config, limits=dataclasses.replace(quad_config.limits, tilt_max_deg=40.5)
+    )
+
+
+def test_prediction_is_the_state_ahead_with_the_current_acceleration(quad_config):
+    # GIVEN only the prediction on (no plan, no observer): hovering (thrust = g), moving
+    # at 1 m/s along x, the law sees x + v tau with tau = predict_s, hand-computed
+    g = SmcNnPlusGains(
+        use_smooth_ref=0.0, use_alpha_nn=0.0, use_beta_nn=0.0, use_integral=0.0, predict_s=0.2
+    )
+    with_p = SmcNnPlusPosition(quad_config, g)
+    no_p = SmcNnPlusPosition(quad_config, dataclasses.replace(g, predict_s=0.0))
+    st = _state(pos=(0.0, 0.0, 2.0), vel=(1.0, 0.0, 0.0))
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    a = with_p.update(0.0, st, ref)
+    b = no_p.update(0.0, _state(pos=(0.2, 0.0, 2.0), vel=(1.0, 0.0, 0.0)), ref)
+    # the state 0.2 s ahead is (0.2, 0, 2) at 1 m/s: the same command as for that state
+    assert a.euler_rad == pytest.approx(b.euler_rad, abs=1e-12)
+    assert a.thrust_n == pytest.approx(b.thrust_n, rel=1e-12)
+
+
+def test_velocity_observer_ignores_a_biased_reported_velocity(quad_config):
+    # GIVEN a vehicle at rest whose reported velocity is biased by 0.3 m/s (PX4 SIH)
+    g = SmcNnPlusGains(use_smooth_ref=0.0, vel_obs_omega=3.0, predict_s=0.0)
+    pos = SmcNnPlusPosition(quad_config, g)
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    st = _state(pos=(0.0, 0.0, 2.0), vel=(0.3, 0.0, 0.0))
+    for k in range(3000):
+        out = pos.update(k * 0.01, st, ref)
+    # THEN the observer's velocity is the position's (0): no pitch against a ghost motion
+    assert pos._obs[3] == pytest.approx(0.0, abs=1e-3)
+    assert abs(out.euler_rad[1]) < math.radians(0.1)
+    plain = SmcNnPlusPosition(quad_config, dataclasses.replace(g, vel_obs_omega=0.0))
+    assert abs(plain.update(0.0, st, ref).euler_rad[1]) > math.radians(1.0)
+
+
+def test_disturbance_observer_finds_a_constant_force_and_cancels_it(quad_config):
+    # GIVEN a 0.5 m/s^2 push along +x that the model does not know, felt by a point mass
+    # that obeys the command (a = commanded acceleration + push)
+    g = SmcNnPlusGains(
+        use_smooth_ref=0.0, dob_omega=3.0, predict_s=0.0, use_integral=0.0,
+        use_alpha_nn=0.0, use_beta_nn=0.0,
+    )  # fmt: skip
+    pos = SmcNnPlusPosition(quad_config, g)
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    p, v, dt = [0.0, 0.0, 2.0], [0.0, 0.0, 0.0], 0.01
+    q = quat_from_euler_zyx(0.0, 0.0, 0.0)
+    for k in range(1500):
+        st = VehicleState(k * dt, tuple(p), tuple(v), q, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        out = pos.update(k * dt, st, ref)
+        phi, theta, _ = out.euler_rad
+        q = quat_from_euler_zyx(phi, theta, 0.0)  # a perfect inner loop
+        f = out.thrust_n / quad_config.airframe.mass_kg
+        acc = (f * math.sin(theta) * math.cos(phi) + 0.5, -f * math.sin(phi), 0.0)
+        for i in range(2):
+            v[i] += acc[i] * dt
+            p[i] += v[i] * dt
+    # THEN the estimate is the push, and the vehicle holds its position against it
+    assert pos._obs[6] == pytest.approx(0.5, abs=0.01)
+    assert abs(p[0]) < 0.005
+    assert math.sin(out.euler_rad[1]) * out.thrust_n / quad_config.airframe.mass_kg == (
+        pytest.approx(-0.5, abs=0.02)
+    )
+
+
+def test_thrust_effectiveness_takes_over_the_vertical_disturbance(quad_config):
+    # GIVEN a vehicle 20 % heavier than the nominal (specific thrust = U1 / (1.2 m))
+    g = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
+    g = dataclasses.replace(g, use_smooth_ref=0.0, predict_s=0.0)
+    pos = SmcNnPlusPosition(quad_config, g)
+    m, gm = quad_config.airframe.mass_kg, quad_config.airframe.gravity_m_s2
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    z, vz, dt = 2.0, 0.0, 0.01
+    for k in range(2000):
+        st = _state(pos=(0.0, 0.0, z), vel=(0.0, 0.0, vz))
+        out = pos.update(k * dt, st, ref)
+        vz += (out.thrust_n / (1.2 * m) - gm) * dt
+        z += vz * dt
+    # THEN rho -> 1 / 1.2, the disturbance estimate returns to ~0, the height is held
+    assert pos.thrust_gain == pytest.approx(1.0 / 1.2, rel=0.02)
+    assert abs(pos._obs[8]) < 0.05
+    assert z == pytest.approx(2.0, abs=0.01)
+    assert out.thrust_n == pytest.approx(1.2 * m * gm, rel=0.01)
+
+
+def test_plan_acceleration_shrinks_with_the_disturbance_it_must_carry(quad_config):
+    # the tilt budget: a lasting push of 1 m/s^2 leaves less for a new plan
+    g = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
+    pos = SmcNnPlusPosition(quad_config, g)
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    pos.update(0.0, _state(), ref)
+    assert pos._axes[0].ref.acc_max == pytest.approx(g.ref_acc_xy)  # budget 1.7 m/s^2 > 1
+    pos._obs[6] = 1.0
+    pos.update(0.01, _state(), ref)
+    gm = quad_config.airframe.gravity_m_s2
+    budget = 0.85 * gm * pos.tan_tilt - 1.0
+    assert pos._axes[0].ref.acc_max == pytest.approx(budget * 0.7071, rel=1e-6)
+    assert pos._axes[1].ref.acc_max == pos._axes[0].ref.acc_max
+
+
 # ----------------------------------------------------------------------------- closed loop
 @pytest.fixture(scope="module")
 def runs():
-    """Every run the pins need, once (about 12 s in all)."""
+    """Every run the pins need, once: the product loop (--loop px4) and ``track``."""
     from autopilot.config import load_quad_config
     from sitl_plant.scenario import load_scenario
     from sitl_plant.simulate import simulate
 
     cfg = load_quad_config()
     out = {}
-    for sc in ("step", "step-mass120", "step-wind", "step-gust", "track"):
-        out[("smc-nn-plus", sc)] = simulate(load_scenario(sc), cfg, "smc-nn-plus")
-    for name in ("smc-nn", "se3", "smc", "pid"):
-        out[(name, "step-gust")] = simulate(load_scenario("step-gust"), cfg, name)
     for sc in ("step", "step-mass120", "step-wind"):
-        out[("smc-nn", sc)] = simulate(load_scenario(sc), cfg, "smc-nn")
+        out[("px4", sc)] = simulate(load_scenario(sc), cfg, "smc-nn-plus", loop="px4")
+    out[("own", "track")] = simulate(load_scenario("track"), cfg, "smc-nn-plus")
     return out
 
 
-#: (scenario, axis) -> upper bound on the reach time [s]: the issue's goal (1.7 / 2.7 s),
-#: tightened to the tuned figure + about 0.1 s.
-REACH_MAX = {
-    ("step", "x"): 1.67, ("step", "y"): 1.68, ("step", "z"): 2.15,
-    ("step-mass120", "x"): 1.6, ("step-mass120", "y"): 1.6, ("step-mass120", "z"): 2.05,
-    ("step-wind", "x"): 1.65, ("step-wind", "y"): 1.68, ("step-wind", "z"): 2.15,
-}  # fmt: skip
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["step", "step-mass120", "step-wind"])
-def test_plus_meets_the_goals(runs, scenario):
-    res = runs[("smc-nn-plus", scenario)]
-    assert res.status == "ok"
-    for axis in "xyz":
-        m = res.metrics.axes[axis]
-        assert m.reach_s is not None and m.reach_s <= REACH_MAX[(scenario, axis)]
-        assert m.overshoot_pct <= 1.0  # goal: <= 1 %
-        assert m.sse_m <= 0.005  # goal: <= 0.005 m
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["step", "step-wind"])
-def test_plus_chatters_no_more_than_thesis_smc_nn(runs, scenario):
-    plus = runs[("smc-nn-plus", scenario)].metrics.chattering
-    thesis = runs[("smc-nn", scenario)].metrics.chattering
-    for k in ("U2", "U3", "U4"):
-        assert plus[k] <= thesis[k]
-
-
-#: (scenario) -> tuned chattering U2 / U3 / U4 [N m/s] of smc-nn-plus (docs/beyond-thesis.md)
-#: + 10 %: a regression fails. On step-mass120 (U2, U3, U4) and step-gust (U3) it is above
-#: the thesis SMC-NN's (documented, not met): these bands keep it from growing further.
-CHATTER_MAX = {
-    "step": (0.0473, 0.0449, 0.0091),
-    "step-mass120": (0.0422, 0.0389, 0.0095),
-    "step-wind": (0.0482, 0.0485, 0.0090),
-    "step-gust": (0.0475, 0.248, 0.0092),
+#: (scenario) -> (reach x, y, z [s] within +-0.02 m, overshoot x, y, z [%]) upper bounds:
+#: the figures measured in process with --loop px4 and ideal sensors (docs/controllers.md)
+#: plus about 0.2 s / 0.5 %: a regression fails. The issue's in-process goals (1.7 / 1.7 /
+#: 2.7 s, 1 %) are NOT met (the 11.5 deg tilt budget and the plan it allows; see the docs).
+PRODUCT_MAX = {
+    "step": ((2.6, 2.6, 4.6), (2.0, 2.0, 1.0)),
+    "step-mass120": ((4.6, 4.6, 4.7), (3.7, 3.7, 1.0)),
+    "step-wind": ((4.7, 4.7, 4.6), (7.3, 4.3, 1.0)),
 }
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", sorted(CHATTER_MAX))
-def test_plus_chattering_stays_within_its_band(runs, scenario):
-    ch = runs[("smc-nn-plus", scenario)].metrics.chattering
-    for k, hi in zip(("U2", "U3", "U4"), CHATTER_MAX[scenario], strict=True):
-        assert ch[k] <= hi, k
+@pytest.mark.parametrize("scenario", sorted(PRODUCT_MAX))
+def test_plus_in_the_product_loop_stays_within_its_bands(runs, scenario):
+    res = runs[("px4", scenario)]
+    assert res.status == "ok"
+    reach, over = PRODUCT_MAX[scenario]
+    for i, axis in enumerate("xyz"):
+        m = res.metrics.axes[axis]
+        assert m.reach_s is not None and m.reach_s <= reach[i], axis
+        assert m.overshoot_pct <= over[i], axis
+        assert m.sse_m <= 0.005, axis  # goal: <= 5 mm
+    # the tilt budget: the link's clamp (limits.tilt_max_deg per angle) never acts
+    assert abs(res.log.att_ref_rad[:, :2]).max() < math.radians(12.0)
 
 
-@pytest.mark.slow
-def test_plus_has_the_best_gust_recovery(runs):
-    from sitl_plant.sweep import gust_recovery
-
-    rec = {}
-    for (name, sc), res in runs.items():
-        if sc != "step-gust":
-            continue
-        log = res.log
-        start = 10.0  # config/scenarios/step-gust.yaml: gust at t = 10 s for 1 s
-        rec[name] = gust_recovery(log.t_s, log.pos_enu_m, log.ref_pos_enu_m, start)
-    plus = rec.pop("smc-nn-plus")
-    assert plus.peak_m < 0.085  # tuned: 0.078 m
-    assert plus.recover_s is not None and plus.recover_s < 1.5  # tuned: 1.40 s
-    for name, other in rec.items():
-        assert plus.peak_m < other.peak_m, name
-        assert plus.iae_m_s < other.iae_m_s, name
-        # back in the +-0.02 m band sooner than every other controller (se3: 2.02 s)
-        assert other.recover_s is None or plus.recover_s < other.recover_s, name
-
-
-#: RMS tracking error [m] per axis of smc-nn-plus on ``track`` (trajectory command 2), the
-#: tuned figure + 10 % (docs/beyond-thesis.md: 0.0597 / 0.2880 / 0.0124 m).
-TRACK_RMS_MAX = {"x": 0.066, "y": 0.317, "z": 0.0137}
+#: RMS tracking error [m] per axis of smc-nn-plus on ``track`` (own loop), measured + 10 %.
+TRACK_RMS_MAX = {"x": 0.21, "y": 1.16, "z": 0.031}
 
 
 @pytest.mark.slow
 def test_plus_tracks_the_zigzag_path_without_diverging(runs, quad_config):
-    # the path's corners are velocity jumps: the plus diverged here (t = 7.27 s) when its
-    # reference plans ignored the acceleration limit after a velocity jump
     from autopilot.metrics import tilt_deg
 
-    res = runs[("smc-nn-plus", "track")]
+    res = runs[("own", "track")]
     assert res.status == "ok", res.message
-    gains = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
-    # the cone: the true tilt (not only |phi|, |theta|) stays within tilt_max (36.3 deg)
-    assert tilt_deg(res.log.euler_rad).max() <= gains.tilt_max_deg
+    # commanded within the 11.5 deg budget; flown within 12.5 deg (own attitude loop)
+    assert tilt_deg(res.log.euler_rad).max() <= 12.5
     for axis, hi in TRACK_RMS_MAX.items():
         assert res.metrics.axes[axis].rms_m <= hi, axis
-    assert res.metrics.axes["x"].sse_m <= 0.005  # back on the final point of the path
+    assert res.metrics.axes["x"].sse_m <= 0.01
