@@ -7,11 +7,16 @@
 ``loop="px4"`` (the product loop: what ``autopilot fly`` flies through PX4)::
 
     environment -> plant -> state -> reference -> position loop
-        -> SET_ATTITUDE_TARGET (the daemon's conversion: tilt/thrust limits, the thrust
-           map calibrated by the vehicle's MPC_THR_HOVER)
+        -> SET_ATTITUDE_TARGET (the daemon's conversion: tilt/thrust limits, its adaptive
+           thrust map calibrated by the vehicle's MPC_THR_HOVER, in-flight hover estimate)
         -> the vehicle parses it (:func:`sitl_plant.vehicle.offboard.parse_set_attitude_target`)
         -> PX4 v1.14 inner loop (:mod:`sitl_plant.px4_model`, as the virtual Pixhawk)
         -> motor commands [0, 1] -> the plant's HIL motor mapping -> plant
+
+With ``world.sensors`` other than "ideal" both loops see the virtual Pixhawk's estimate
+instead of the truth (:class:`StateObserver`: the plant's sensors at
+``world.sensor_rate_hz`` and 10 Hz GPS into :class:`sitl_plant.vehicle.estimator.Estimator`,
+aligned and converged on the hovering vehicle, held, before the run starts).
 
 In the product loop the position loop runs at ``scenario.offboard_rate_hz`` (the
 daemon's 100 Hz) and the inner loop at ``scenario.inner_rate_hz`` (PX4 SITL's 250 Hz),
@@ -40,6 +45,7 @@ measure it around :func:`simulate`. It ends with an explicit :attr:`SimResult.st
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 from dataclasses import dataclass, field
@@ -59,6 +65,88 @@ from sitl_plant.scenario import Scenario, build_environment, build_plant_params
 
 #: The two closed loops (see the module docstring).
 LOOPS = ("own", "px4")
+#: Shortest and longest estimator pre-roll on the held vehicle before a run [s].
+ESTIMATOR_PREROLL_MIN_S = 10.0
+ESTIMATOR_PREROLL_MAX_S = 60.0
+
+
+class StateObserver:
+    """What the controller sees: the true state, or the virtual Pixhawk's estimate.
+
+    ``observe(k, t_s, state)`` is called every plant step ``k`` that needs a state; with
+    sensors it samples them every ``ratio`` plant steps (updating the estimate) and
+    returns the newest estimate in between (zero-order hold, as a 250 Hz autopilot).
+    The estimate's time is replaced by the simulation time ``t_s``.
+    """
+
+    def __init__(self, scenario: Scenario, params: dynamics.PlantParams, state) -> None:
+        w = scenario.world
+        self.ideal = w.sensors == "ideal"
+        self._vs = None
+        if self.ideal:
+            return
+        from sitl_plant.sensors import PROFILES, SensorConfig, SensorSuite
+        from sitl_plant.vehicle.estimator import Estimator, EstimatorConfig
+
+        self.ratio = max(1, round(1.0 / (w.sensor_rate_hz * scenario.plant_dt_s)))
+        period = self.ratio * scenario.plant_dt_s
+        sc = SensorConfig()
+        self.suite = SensorSuite(PROFILES[w.sensors], sc, np.random.default_rng(w.seed), period)
+        self.est = Estimator(
+            EstimatorConfig(
+                home_lat_deg=sc.home_lat_deg, home_lon_deg=sc.home_lon_deg, home_alt_m=sc.home_alt_m
+            )
+        )
+        self.params = params
+        # pre-roll: the vehicle held at its start (rest, rotors carrying the weight) until
+        # the estimate is valid, so the run starts with a converged estimator
+        self.t0 = 0.0
+        held = dynamics.PlantState(**{**_state_fields(state), "vel_enu_m_s": (0.0, 0.0, 0.0)})
+        t = 0.0
+        while t < ESTIMATOR_PREROLL_MAX_S:
+            self._sample(t, held)
+            out = self.est.output()
+            if out.position_valid and out.velocity_valid and t >= ESTIMATOR_PREROLL_MIN_S:
+                break
+            t += period
+        if t >= ESTIMATOR_PREROLL_MAX_S:
+            raise ValueError(
+                f"estimator not valid after {ESTIMATOR_PREROLL_MAX_S:g} s of pre-roll "
+                f"(sensors {w.sensors!r})"
+            )
+        self.t0 = t + period  # sensor clock = sim time + t0
+
+    def _sample(self, t_sensor: float, state) -> None:
+        from sitl_plant.sensors import Truth
+
+        vs = dynamics.to_vehicle_state(state)
+        truth = Truth(
+            t_sensor,
+            vs.pos_enu_m,
+            vs.vel_enu_m_s,
+            vs.q_flu_to_enu,
+            vs.rate_flu_rad_s,
+            dynamics.specific_force_flu(self.params, state),
+        )
+        fix = self.suite.gps(truth)
+        if fix is not None:
+            self.est.update_gps(fix)
+        self.est.update_sensors(self.suite.sample(truth))
+
+    def observe(self, k: int, t_s: float, state):
+        """The state the controller acts on at plant step ``k`` (sim time ``t_s``)."""
+        if self.ideal:
+            return dynamics.to_vehicle_state(state)
+        if k % self.ratio == 0 or self._vs is None:
+            self._sample(t_s + self.t0, state)
+            vs = self.est.output().to_vehicle_state()
+            self._vs = dataclasses.replace(vs, t_s=t_s)
+        return self._vs
+
+
+def _state_fields(state) -> dict:
+    return {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
+
 
 #: Position error [m] beyond which a run is declared diverged.
 DIVERGED_ERROR_M = 50.0
@@ -215,13 +303,14 @@ def simulate(
     ratio = max(1, round(1.0 / (scenario.control_rate_hz * dt)))
     n_steps = round(scenario.duration_s / dt)
     state = dynamics.initial_state(hold.pos_enu_m, hold.yaw_rad, hover=True, params=params)
+    observer = StateObserver(scenario, params, state)
+    observe, ideal = observer.observe, observer.ideal
     sample = mission_ref.sample
     update = ctrl.update
     allocate = allocator.allocate
     plant_step = dynamics.step
     disturbance_at = environment.disturbance_at
     to_vehicle_state = dynamics.to_vehicle_state
-    isfinite = math.isfinite
     log = _LogBuffers(n_steps // (ratio * log_every) + 1)
     rotor: RotorCommand | None = None  # set on the first step (k = 0 is a control step)
     k_end = n_steps
@@ -231,7 +320,7 @@ def simulate(
     for k in range(n_steps):
         t = k * dt
         if k % ratio == 0:
-            vs = to_vehicle_state(state)  # ideal sensors: the true state
+            vs = observe(k, t, state)  # the truth (ideal sensors) or the estimate
             ref = sample(t_mission0 + t)
             out = update(t, vs, ref)
             if not (out.attitude.valid and out.torque.valid):
@@ -241,18 +330,23 @@ def simulate(
             rotor = allocate(out.torque)
             if (k // ratio) % log_every == 0:
                 log.add(t, vs, ref, out, rotor, state.omega_rpm)
-            px, py, pz = vs.pos_enu_m
-            rx, ry, rz = ref.pos_enu_m
-            err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
-            qw, qx, qy, qz = vs.q_flu_to_enu
-            if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+            if _diverged(vs if ideal else to_vehicle_state(state), ref):
                 status = "diverged"
-                message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                message = f"position error > {DIVERGED_ERROR_M:g} m or tilt > 90 deg at t={t:.3f} s"
                 k_end = k
                 break
         state = plant_step(params, state, rotor, dt, disturbance_at(t))
     sim_time = k_end * dt
     return _result(scenario, ctrl.name, status, message, sim_time, lead, hold, t_metrics_end, log)
+
+
+def _diverged(vs, ref) -> bool:
+    """Non-finite or far-off true position, or a tilt past 90 deg."""
+    px, py, pz = vs.pos_enu_m
+    rx, ry, rz = ref.pos_enu_m
+    err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
+    qw, qx, qy, qz = vs.q_flu_to_enu
+    return not (math.isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5)
 
 
 def _result(scenario, name, status, message, sim_time, lead, hold, t_metrics_end, log, loop="own"):
@@ -282,7 +376,7 @@ def _simulate_px4(
     """The product loop (see the module docstring)."""
     from autopilot.daemon import offboard_quad_config
     from autopilot.link import codec as C
-    from autopilot.thrust import make_thrust_map
+    from autopilot.thrust import make_adaptive_thrust_map
     from sitl_plant.hil.codec import rotor_command
     from sitl_plant.vehicle.attitude import Px4InnerLoopControl
     from sitl_plant.vehicle.offboard import parse_set_attitude_target
@@ -298,9 +392,10 @@ def _simulate_px4(
     params = build_plant_params(scenario, config)
     environment = build_environment(scenario)
     mixer = Allocator(af)  # only to log the torques the rotor commands produce
-    # the daemon's conversion (autopilot.daemon.Daemon): thrust map from the vehicle's
-    # MPC_THR_HOVER (the virtual Pixhawk reports the nominal hover throttle), limits
-    thrust = make_thrust_map(af, af.hover_throttle, "MPC_THR_HOVER")
+    # the daemon's conversion (autopilot.daemon.Daemon._mission_setpoint): its adaptive
+    # thrust map calibrated by the vehicle's MPC_THR_HOVER (the virtual Pixhawk reports the
+    # nominal hover throttle) and fed every sent setpoint, and its setpoint limits
+    thrust = make_adaptive_thrust_map(af, af.hover_throttle, "MPC_THR_HOVER")
     limits = C.SetpointLimits(
         tilt_max_rad=math.radians(config.limits.tilt_max_deg),
         thrust_min_n=config.limits.thrust_min_frac * af.max_thrust_n,
@@ -320,12 +415,13 @@ def _simulate_px4(
     ratio_inner = max(1, round(1.0 / (scenario.inner_rate_hz * dt)))
     n_steps = round(scenario.duration_s / dt)
     state = dynamics.initial_state(hold.pos_enu_m, hold.yaw_rad, hover=True, params=params)
+    observer = StateObserver(scenario, params, state)
+    observe, ideal = observer.observe, observer.ideal
     sample = mission_ref.sample
     plant_step = dynamics.step
     disturbance_at = environment.disturbance_at
     to_vehicle_state = dynamics.to_vehicle_state
     motor = af.motor
-    isfinite = math.isfinite
     log = _LogBuffers(n_steps // (ratio_pos * log_every) + 1)
     target = None
     rotor: RotorCommand | None = None
@@ -339,7 +435,7 @@ def _simulate_px4(
         t = k * dt
         pos_step = k % ratio_pos == 0
         if pos_step:  # the daemon: state -> position loop -> SET_ATTITUDE_TARGET
-            vs = to_vehicle_state(state)  # ideal sensors: the true state
+            vs = observe(k, t, state)  # the truth (ideal sensors) or the estimate
             ref = sample(t_mission0 + t)
             cmd = position.update(t, vs, ref)
             if not cmd.valid:
@@ -350,6 +446,10 @@ def _simulate_px4(
             sp, _events = C.setpoint_from_command(
                 cmd, thrust.thrust_norm, limits, t_ms, vs.euler_rad[2], thrust.hover_thrust_norm
             )
+            phi, theta = vs.euler_rad[0], vs.euler_rad[1]
+            airborne = vs.pos_enu_m[2] > 0.3  # the daemon: 0.3 m above its take-off point
+            thrust.observe(t, vs.vel_enu_m_s[2], math.cos(phi) * math.cos(theta),
+                           sp.thrust_norm, airborne)  # fmt: skip
             prev = target.thrust_norm if target is not None else 0.0
             osp, _reason = parse_set_attitude_target(  # the vehicle receives it
                 t, t_ms, sp.type_mask, sp.q_frd_to_ned, sp.body_rate_frd_rad_s, sp.thrust_norm, prev
@@ -358,7 +458,7 @@ def _simulate_px4(
                 target = osp.target
             internals = position.internals()
         if k % ratio_inner == 0 and target is not None:  # the vehicle: PX4 inner loop
-            vsi = vs if pos_step else to_vehicle_state(state)
+            vsi = vs if pos_step else observe(k, t, state)
             motors = inner.motor_outputs(t, vsi, target)
             rotor = rotor_command(ActuatorControls(t, motors, True), order, motor)
         if pos_step:
@@ -366,13 +466,9 @@ def _simulate_px4(
                 u1, tau = mixer.forward(rotor.omega_rpm)
                 out = ControlOutput(cmd, TorqueCommand(u1, tau), internals)
                 log.add(t, vs, ref, out, rotor, state.omega_rpm)
-            px, py, pz = vs.pos_enu_m
-            rx, ry, rz = ref.pos_enu_m
-            err = abs(rx - px) + abs(ry - py) + abs(rz - pz)
-            qw, qx, qy, qz = vs.q_flu_to_enu
-            if not (isfinite(err) and err < DIVERGED_ERROR_M and qx * qx + qy * qy < 0.5):
+            if _diverged(vs if ideal else to_vehicle_state(state), ref):
                 status = "diverged"
-                message = f"position error {err:.3g} m or tilt > 90 deg at t={t:.3f} s"
+                message = f"position error > {DIVERGED_ERROR_M:g} m or tilt > 90 deg at t={t:.3f} s"
                 k_end = k
                 break
         state = plant_step(params, state, rotor, dt, disturbance_at(t))
