@@ -176,6 +176,7 @@ def test_daemon_flies_the_step_mission_over_a_serial_line(null_modem, tmp_path):
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", "step", "--connect",
         f"{null_modem.path2},921600", "--log", str(tmp_path / "log"), "--json",
+        "--heartbeat-timeout", "60",  # wall-clock cap for the SITL's start on a loaded machine
     ]  # fmt: skip
     with open(tmp_path / "sitl.log", "w") as sl:
         sitl = subprocess.Popen(sitl_cmd, cwd=REPO, stdout=sl, stderr=subprocess.STDOUT)

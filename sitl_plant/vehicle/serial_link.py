@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 #: the "peer address" of a serial link (there is one peer: the other end of the wire)
 SERIAL_PEER = ("serial", 0)
 DEFAULT_BAUD = 921600
+#: wall seconds a read of a failed device waits before it reports the failure again
+DEAD_DEVICE_BACKOFF_S = 0.05
 
 
 def parse_serial_spec(text: str) -> tuple[str, int]:
@@ -88,6 +91,7 @@ class SerialLink:
         self._pending = bytearray()
         self.dropped_bytes = 0
         self.bad_bytes = 0
+        self.read_errors = 0
 
     def fileno(self) -> int:
         """The device descriptor (for select)."""
@@ -99,7 +103,14 @@ class SerialLink:
         Raises BlockingIOError when no whole frame has arrived, OSError if the device is gone.
         """
         if not self._frames:
-            data = self._port.read(max(1, min(bufsize, self._port.in_waiting or 1)))
+            try:
+                data = self._port.read(max(1, min(bufsize, self._port.in_waiting or 1)))
+            except OSError as exc:  # pyserial's SerialException: the far end is gone
+                # select() keeps reporting a dead device readable: back off instead of
+                # spinning, and keep failing until the device returns or the run stops
+                self.read_errors += 1
+                time.sleep(DEAD_DEVICE_BACKOFF_S)
+                raise OSError(f"serial device {self.path}: {exc}") from None
             if data:
                 for msg in self._mav.parse_buffer(data) or []:
                     if isinstance(msg, mavlink2.MAVLink_bad_data):
