@@ -51,7 +51,9 @@ def main(args: argparse.Namespace) -> int:
         return 2
     results = {}
     names = controller_names()
-    pbar = progress.bar(len(names), f"compare {scenario.name}", show=progress.enabled(args.json))
+    pbar = progress.bar(
+        len(names), f"compare {scenario.name}", show=progress.enabled(args.json), unit="run"
+    )
     for name in names:
         pbar.set_postfix_str(name)
         try:
