@@ -56,7 +56,9 @@ def main(args: argparse.Namespace) -> int:
     results = {}
     loops = ("own", "px4") if args.loop == "both" else (args.loop,)
     runs = [(n, lp) for n in controller_names() for lp in loops]
-    pbar = progress.bar(len(runs), f"compare {scenario.name}", show=progress.enabled(args.json))
+    pbar = progress.bar(
+        len(runs), f"compare {scenario.name}", show=progress.enabled(args.json), unit="run"
+    )
     for name, loop in runs:
         key = name if loop == "own" else f"{name}/{loop}"
         pbar.set_postfix_str(key)
