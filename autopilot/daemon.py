@@ -926,15 +926,22 @@ class Daemon:
         t = self.tel.t_boot_s if math.isfinite(self.tel.t_boot_s) else 0.0
         self.flog.event(t, text)
         self._clear_status()
-        print(f"[{self.sm.phase.value}] {text}", file=self.status_out, flush=True)
+        self._print(f"[{self.sm.phase.value}] {text}")
 
     def _clear_status(self) -> None:
         if self._status_tty and self._status_len:
-            print("\r" + " " * self._status_len + "\r", end="", file=self.status_out)
+            self._print("\r" + " " * self._status_len + "\r", end="")
             self._status_len = 0
 
     def _say(self, text: str) -> None:
-        print(text, file=self.status_out, flush=True)
+        self._print(text)
+
+    def _print(self, text: str, end: str = "\n") -> None:
+        """Console output that can never stop the loop (a closed terminal or pipe)."""
+        try:
+            print(text, end=end, file=self.status_out, flush=True)
+        except (OSError, ValueError):
+            pass
 
     def _status(self, now: float) -> None:
         if (
@@ -957,10 +964,10 @@ class Daemon:
             f"thrust={u:.3f} alpha={alpha}" + (" STALE-HOLD" if self.stale_holding else "")
         )
         if self._status_tty:
-            print("\r" + line, end="", file=self.status_out, flush=True)
+            self._print("\r" + line, end="")
             self._status_len = len(line)
         else:
-            print(line, file=self.status_out, flush=True)
+            self._print(line)
 
     def _install_signals(self) -> dict[int, Any]:
         old: dict[int, Any] = {}
@@ -1038,7 +1045,7 @@ class Daemon:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
                 write_summary(self.log_dir / "summary.json", summary)
             except OSError as exc:
-                print(f"cannot write summary.json: {exc}", file=self.status_out, flush=True)
+                self._print(f"cannot write summary.json: {exc}")
         return FlightResult(code, message, summary)
 
     def summary(self, code: O.ExitCode, message: str) -> dict[str, Any]:
@@ -1103,6 +1110,7 @@ class Daemon:
                 "send_failures": self.send_failures,
                 "exceptions": self.exceptions,
                 "first_exception": self.first_exception,
+                "log_write_error": self.flog.write_error,
             },
             "latency_guard": {
                 "limit_ms": ms(sup.latency_limit_s) if math.isfinite(sup.latency_limit_s) else None,

@@ -149,6 +149,7 @@ class FlightLog:
         self._cols: list[str] | None = None
         self._csv = self._rows = self._events = None
         self._writer = None
+        self.write_error: str | None = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             self._events = open(self.log_dir / "events.txt", "w")  # noqa: SIM115
@@ -165,8 +166,11 @@ class FlightLog:
                 self._rows = open(self.log_dir / "flight.rows", "wb")  # noqa: SIM115
         vals = [float(row.get(c, math.nan)) for c in self._cols]
         if self._writer is not None:
-            self._writer.writerow([f"{v:.9g}" for v in vals])
-            self._rows.write(np.asarray(vals, dtype="<f8").tobytes())
+            try:
+                self._writer.writerow([f"{v:.9g}" for v in vals])
+                self._rows.write(np.asarray(vals, dtype="<f8").tobytes())
+            except OSError as exc:  # disk full: keep flying, stop logging rows, say so
+                self._disk_failed(exc)
         if self.n_rows % self.decimation == 0:
             if self._n_buf == self.max_rows:
                 self._buf[: self.max_rows // 2] = self._buf[::2]
@@ -183,8 +187,23 @@ class FlightLog:
             self.events_dropped += 1
         self.events.append((t_s, text))
         if self._events is not None:
-            self._events.write(f"{t_s:.3f}\t{text}\n")
-            self._events.flush()
+            try:
+                self._events.write(f"{t_s:.3f}\t{text}\n")
+                self._events.flush()
+            except OSError as exc:
+                self._disk_failed(exc)
+
+    def _disk_failed(self, exc: OSError) -> None:
+        """A write failed: never raise into the flight loop; record why and stop writing."""
+        if self.write_error is None:
+            self.write_error = f"{type(exc).__name__}: {exc}"
+        for fh in (self._csv, self._rows, self._events):
+            try:
+                if fh is not None:
+                    fh.close()
+            except OSError:
+                pass
+        self._csv = self._rows = self._events = self._writer = None
 
     @property
     def columns(self) -> list[str]:
@@ -215,8 +234,9 @@ class FlightLog:
                 csv.writer(fh).writerow(cols)
         raw = self.log_dir / "flight.rows"
         npz = self.log_dir / "flight.npz"
-        if raw.exists() and raw.stat().st_size:
-            data = np.memmap(raw, dtype="<f8", mode="r").reshape(-1, len(cols))
+        n = raw.stat().st_size // (8 * len(cols)) if raw.exists() else 0  # whole rows only
+        if n:
+            data = np.memmap(raw, dtype="<f8", mode="r", shape=(n, len(cols)))
             np.savez_compressed(npz, **{c: np.array(data[:, i]) for i, c in enumerate(cols)})
             del data
         else:

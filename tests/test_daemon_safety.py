@@ -643,3 +643,45 @@ def test_statustext_assembler_bounds_and_order():
     for tid in range(10, 20):
         A.add(ch("e" * 50, tid, 0, False))
     assert len(A._pending) <= 2
+
+
+def test_a_full_disk_or_closed_console_never_stops_the_hand_over(tmp_path):
+    """Writes that fail (disk full) and a console that is gone: the flight still lands and
+    the failure is reported, never raised into the loop."""
+
+    class DeadConsole(io.StringIO):
+        def write(self, s):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    v = HostileSim(QUAD.airframe.hover_throttle)
+    d = Daemon(
+        replace(DaemonConfig(url="mem:", status_interval_s=0.1)),
+        QUAD,
+        load_mission_text(MISSION, "m.yaml"),
+        PdPosition(QUAD),
+        v,
+        "pd",
+        log_dir=tmp_path / "log",
+        status=DeadConsole(),
+        monotonic=v.clock,
+    )
+    orig = d.flog.append
+
+    def append(row):
+        if d.flog.n_rows == 100 and d.flog._rows is not None:
+            d.flog._rows.close()  # the next write fails with ValueError / OSError
+            d.flog._rows = _Failing()
+        orig(row)
+
+    class _Failing:
+        def write(self, b):
+            raise OSError(28, "No space left on device")
+
+        def close(self):
+            pass
+
+    d.flog.append = append
+    res = d.run()
+    assert res.code == ExitCode.OK, res.message
+    assert "No space left" in res.summary["link"]["log_write_error"]
+    assert (tmp_path / "log" / "summary.json").exists()
