@@ -64,6 +64,11 @@ MISSION = REPO / "tests" / "data" / "fault_step.yaml"
 SPEED = 2.0  # vehicle time / wall time, at most (slower on a loaded machine)
 FENCE_ALT_M, FENCE_RADIUS_M = 5.0, 5.0  # tests/data/fault_step.yaml's geofence
 TILT_MAX_DEG = 12.0  # config/quad_thesis.yaml limits.tilt_max_deg
+#: lockstep flights (clean baseline and loss): each setpoint takes effect exactly this long
+#: after the telemetry it answers, and the vehicle waits for it only then; a lost frame is
+#: covered by the answer to any of the next 3 (module docstring)
+LOCKSTEP_DEADLINE_MS = 40.0
+LOCKSTEP_WALL_TIMEOUT_S = 0.1  # then the vehicle runs on with the setpoint it has
 LOITER, LAND = px4_custom_mode("AUTO.LOITER"), px4_custom_mode("AUTO.LAND")
 OFFBOARD = px4_custom_mode("OFFBOARD")
 
@@ -116,11 +121,14 @@ def fly_through_proxy(
     seed: int = 1,
     onset_alt_m: float | None = None,
     fly_args: tuple[str, ...] = (),
+    lockstep_deadline_ms: float | None = None,
 ) -> Flight:
     """Start the vehicle, the proxy and `autopilot fly`; return what happened.
 
     ``onset_alt_m``: the faults start once the vehicle, armed in OFFBOARD, first reports
     this altitude [m] (None: from the start). ``fly_args``: more `autopilot fly` options.
+    ``lockstep_deadline_ms``: fly the vehicle in lockstep (:data:`LOCKSTEP_DEADLINE_MS`)
+    instead of free-running at :data:`SPEED`.
     """
     p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = UdpFaultProxy(
@@ -152,11 +160,16 @@ def fly_through_proxy(
 
     proxy.listeners.append(listen)
     proxy.start()
-    sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
-    sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
-    params = log_dir.parent / f"{log_dir.name}-params.json"
-    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
-    sitl_cmd += ["--params-file", str(params)]
+    if lockstep_deadline_ms is None:
+        sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
+        sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
+        params = log_dir.parent / f"{log_dir.name}-params.json"
+        params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
+        sitl_cmd += ["--params-file", str(params)]
+    else:  # lockstep: the vehicle's clock waits for the daemon (module docstring)
+        sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=0.0)
+        sitl_cmd += ["--lockstep-deadline-ms", f"{lockstep_deadline_ms:g}"]
+        sitl_cmd += ["--lockstep-wall-timeout", f"{LOCKSTEP_WALL_TIMEOUT_S:g}"]
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json", "--log", str(log_dir),
@@ -166,6 +179,11 @@ def fly_through_proxy(
     with open(log_dir.parent / f"{log_dir.name}-sitl.log", "w") as sl:
         sitl = subprocess.Popen(sitl_cmd, cwd=REPO, stdout=sl, stderr=subprocess.STDOUT)
         try:
+            # the vehicle first (as a powered-up Pixhawk): on a loaded machine its start-up
+            # alone can outlast the daemon's 10 s wait for a heartbeat
+            cap = time.monotonic() + 120.0
+            while proxy.vehicle_time_s is None and time.monotonic() < cap:
+                time.sleep(0.05)
             fly = subprocess.run(fly_cmd, cwd=REPO, capture_output=True, text=True, timeout=240)
             # the vehicle's heartbeat after the daemon exited (1 Hz of its clock)
             t_end = proxy.vehicle_time_s or 0.0
@@ -254,11 +272,15 @@ def machine_stalled(f: Flight) -> bool:
 
 
 def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
-    """A flight whose metrics are compared: flown again, once, if the machine stalled it."""
-    f = fly_through_proxy(log_dir, faults)
+    """A flight whose metrics are compared: in lockstep (a loaded machine slows it down but
+    does not change it), flown again once if the machine stalled it all the same."""
+    f = fly_through_proxy(log_dir, faults, lockstep_deadline_ms=LOCKSTEP_DEADLINE_MS)
     if machine_stalled(f):
         print(f"[campaign] {log_dir}: the machine stalled the flight (telemetry stale); again")
-        f = fly_through_proxy(log_dir.with_name(log_dir.name + "-again"), faults)
+        f = fly_through_proxy(
+            log_dir.with_name(log_dir.name + "-again"), faults,
+            lockstep_deadline_ms=LOCKSTEP_DEADLINE_MS,
+        )  # fmt: skip
     return f
 
 

@@ -109,10 +109,14 @@ def _flight(tmp_path, signals: list[int]):
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--log", str(log),
     ]  # fmt: skip
     sitl = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    fly = subprocess.Popen(
-        fly_cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    fly = None
     try:
+        # the vehicle first (as a powered-up Pixhawk): on a loaded machine its start-up
+        # alone can outlast the daemon's 10 s wait for a heartbeat
+        assert watch.wait(lambda: bool(watch.heartbeats), 120.0), "the SITL never came up"
+        fly = subprocess.Popen(
+            fly_cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         ok = watch.wait(lambda: watch.armed_offboard and watch.alt_m >= 1.5, 120.0)
         assert ok, f"never airborne in OFFBOARD (alt {watch.alt_m})"
         t_signal = watch.t_s
@@ -124,7 +128,7 @@ def _flight(tmp_path, signals: list[int]):
         watch.wait(lambda: watch.t_s >= t_gone + 5.0, 60.0)
     finally:
         for p in (fly, sitl):
-            if p.poll() is None:
+            if p is not None and p.poll() is None:
                 p.kill()
                 p.wait(10)
         watch.stop.set()
