@@ -19,25 +19,35 @@ back. Each case applies one fault to both directions with a fixed seed:
 Every SET_ATTITUDE_TARGET crossing the proxy is checked: finite, |q| = 1 +- 1e-3, thrust in
 [0, 1], roll and pitch within the daemon's tilt limit (12 deg).
 
-**Clocks.** The vehicle runs free (PX4-like: no `--lockstep-offboard`) at `--speed 2`, and
-the proxy counts its delays on the vehicle clock (the `time_boot_ms` of the telemetry
-crossing it). A 50 ms delay is then 50 ms of the vehicle's time whatever the machine's
-load, as PX4's own timeouts and the plant's physics count it; a wall-clock delay would
-mean 100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle
-down. `--lockstep-offboard` is not used: it holds the vehicle's clock until the answer
-arrives, which hides every delay and turns each lost datagram into a 0.5 s stall. Every
-assertion is on the vehicle's clock; wall-clock limits are generous caps only.
+**Clocks.** The proxy counts its delays on the vehicle clock (the `time_boot_ms` of the
+telemetry crossing it): a 50 ms delay is 50 ms of the vehicle's time whatever the machine's
+load, as PX4's timeouts and the plant's physics count it (a wall-clock delay would be
+100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle down).
+Every assertion is on the vehicle's clock; wall-clock limits are generous caps only.
 
-At 2x, one second of PX4's offboard-loss timeout (COM_OF_LOSS_T, vehicle time) is half a
-second of wall time: on a loaded machine, a daemon (or proxy) descheduled for 0.5 s would
-trip it, which a real-time vehicle would not see. The vehicle's COM_OF_LOSS_T is
-therefore scaled by the speed (2 s), which keeps PX4's one second of *wall-time*
-tolerance; the daemon's own timeouts count wall time and are unchanged. The largest gap
-between setpoints (vehicle time) is reported for every case. A free-running vehicle is
-not load-proof: a daemon descheduled for h seconds of wall time leaves the vehicle on its
-last setpoint for 2h seconds of its time (a real vehicle: h), so the metrics of a flight
-on a very loaded machine move a little; `--lockstep-offboard` would remove that, but it
-cannot model a delay or a loss (above).
+Two ways to run the vehicle, one per kind of case:
+
+* **Lockstep** (`--lockstep-offboard --lockstep-deadline-ms 40 --lockstep-wall-timeout
+  0.1`) for the clean baseline and the loss cases, whose metrics are compared: each
+  setpoint takes effect exactly 40 ms (vehicle time) after the telemetry it answers and the
+  vehicle waits for it only then, so a loaded machine slows the flight down without
+  changing it. A lost frame is covered by the answer to any of the next three (with the
+  default 10 ms deadline every lost frame would stall the vehicle until the wall timeout);
+  a run of lost frames longer than that leaves the vehicle on the setpoint it has after
+  0.1 s of wall time, which is what a loss does.
+* **Free-running** at `--speed 2` (PX4-like) for the delay, jitter, duplication,
+  reordering and garbage cases: lockstep would hide a delay (the setpoint takes effect at
+  the deadline whenever it arrives, and the proxy's vehicle clock would stand still with
+  the vehicle's). At 2x, PX4's one second of COM_OF_LOSS_T would be half a second of wall
+  time, so the vehicle's COM_OF_LOSS_T is scaled by the speed (2 s): the same wall-time
+  tolerance as a real vehicle. These cases assert completion or the hand-over, not
+  metrics: a daemon descheduled for h s of wall time leaves a free-running vehicle on its
+  last setpoint for 2h s of its time, which moves metrics on a loaded machine.
+
+A metrics flight during which the daemon logged "telemetry stale" (0.3 s of wall time
+without a datagram, which not even 30 % loss produces) was stopped by the machine, not the
+link, and is flown again once. The largest gap between setpoints (vehicle time) is
+printed for every case (`pytest -s`).
 """
 
 from __future__ import annotations
