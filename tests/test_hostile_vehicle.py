@@ -96,10 +96,8 @@ def test_impossible_telemetry_is_never_believed_and_hands_over(attack, tmp_path)
     # TELEMETRY_IMPLAUSIBLE, or LINK_LOST when the rejected stream counts as stale first
     assert o.rc in (14, 7), o.why()
     _handed_over(o, within_s=1.5)
-    assert (
-        "e+30" not in str(o.summary.get("message"))
-        and "nan" not in str(o.summary.get("message")).split(":")[0]
-    )
+    msg = str(o.summary.get("message")).lower()  # names the fault, never quotes the value
+    assert "e+30" not in msg and " nan" not in msg and " inf" not in msg, msg
 
 
 def test_a_short_1e30_burst_is_never_believed(tmp_path):
