@@ -306,3 +306,32 @@ def test_sitl_plant_proxy_command_runs_reports_and_refuses_bad_arguments(tmp_pat
         cwd=REPO, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert r.returncode == 2 and "HOST:PORT" in r.stderr
+
+
+def test_proxy_in_front_of_a_vehicle_that_waits_to_be_addressed():
+    """vehicle_side="to" (PX4's 14580+N): the daemon sends first to `listen`; its
+    setpoints are then the uplink, checked, and the faults can be switched on later."""
+    vehicle, daemon = _sock(), _sock()
+    faults = ProxyFaults(up=LinkFaults(loss=1.0))
+    proxy = UdpFaultProxy(("127.0.0.1", 0), vehicle.getsockname(), faults, vehicle_side="to")
+    proxy.faults_enabled = False
+    proxy.start()
+    try:
+        gcs, veh = _mav(245, 191), _mav(1, 1)
+        sp = gcs.set_attitude_target_encode(10, 1, 1, 7, _q(1, 2), 0, 0, 0, 0.5).pack(gcs)
+        daemon.sendto(sp, proxy.listen)
+        data, back = vehicle.recvfrom(65535)
+        assert data == sp
+        hb = veh.heartbeat_encode(2, 12, 0, 0, 0).pack(veh)
+        vehicle.sendto(hb, back)
+        assert daemon.recvfrom(65535)[0] == hb
+        proxy.faults_enabled = True  # now every uplink datagram is lost
+        daemon.sendto(sp, proxy.listen)
+        vehicle.settimeout(0.3)
+        with pytest.raises(TimeoutError):
+            vehicle.recvfrom(65535)
+        rep = proxy.report()
+    finally:
+        proxy.close()
+    assert rep["setpoints"]["checked"] == 2 and rep["setpoints"]["violations"] == 0
+    assert rep["stats"]["up"]["dropped"] == 1 and rep["stats"]["down"]["received"] == 0
