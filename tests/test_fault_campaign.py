@@ -19,25 +19,35 @@ back. Each case applies one fault to both directions with a fixed seed:
 Every SET_ATTITUDE_TARGET crossing the proxy is checked: finite, |q| = 1 +- 1e-3, thrust in
 [0, 1], roll and pitch within the daemon's tilt limit (12 deg).
 
-**Clocks.** The vehicle runs free (PX4-like: no `--lockstep-offboard`) at `--speed 2`, and
-the proxy counts its delays on the vehicle clock (the `time_boot_ms` of the telemetry
-crossing it). A 50 ms delay is then 50 ms of the vehicle's time whatever the machine's
-load, as PX4's own timeouts and the plant's physics count it; a wall-clock delay would
-mean 100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle
-down. `--lockstep-offboard` is not used: it holds the vehicle's clock until the answer
-arrives, which hides every delay and turns each lost datagram into a 0.5 s stall. Every
-assertion is on the vehicle's clock; wall-clock limits are generous caps only.
+**Clocks.** The proxy counts its delays on the vehicle clock (the `time_boot_ms` of the
+telemetry crossing it): a 50 ms delay is 50 ms of the vehicle's time whatever the machine's
+load, as PX4's timeouts and the plant's physics count it (a wall-clock delay would be
+100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle down).
+Every assertion is on the vehicle's clock; wall-clock limits are generous caps only.
 
-At 2x, one second of PX4's offboard-loss timeout (COM_OF_LOSS_T, vehicle time) is half a
-second of wall time: on a loaded machine, a daemon (or proxy) descheduled for 0.5 s would
-trip it, which a real-time vehicle would not see. The vehicle's COM_OF_LOSS_T is
-therefore scaled by the speed (2 s), which keeps PX4's one second of *wall-time*
-tolerance; the daemon's own timeouts count wall time and are unchanged. The largest gap
-between setpoints (vehicle time) is reported for every case. A free-running vehicle is
-not load-proof: a daemon descheduled for h seconds of wall time leaves the vehicle on its
-last setpoint for 2h seconds of its time (a real vehicle: h), so the metrics of a flight
-on a very loaded machine move a little; `--lockstep-offboard` would remove that, but it
-cannot model a delay or a loss (above).
+Two ways to run the vehicle, one per kind of case:
+
+* **Lockstep** (`--lockstep-offboard --lockstep-deadline-ms 40 --lockstep-wall-timeout
+  0.1`) for the clean baseline and the loss cases, whose metrics are compared: each
+  setpoint takes effect exactly 40 ms (vehicle time) after the telemetry it answers and the
+  vehicle waits for it only then, so a loaded machine slows the flight down without
+  changing it. A lost frame is covered by the answer to any of the next three (with the
+  default 10 ms deadline every lost frame would stall the vehicle until the wall timeout);
+  a run of lost frames longer than that leaves the vehicle on the setpoint it has after
+  0.1 s of wall time, which is what a loss does.
+* **Free-running** at `--speed 2` (PX4-like) for the delay, jitter, duplication,
+  reordering and garbage cases: lockstep would hide a delay (the setpoint takes effect at
+  the deadline whenever it arrives, and the proxy's vehicle clock would stand still with
+  the vehicle's). At 2x, PX4's one second of COM_OF_LOSS_T would be half a second of wall
+  time, so the vehicle's COM_OF_LOSS_T is scaled by the speed (2 s): the same wall-time
+  tolerance as a real vehicle. These cases assert completion or the hand-over, not
+  metrics: a daemon descheduled for h s of wall time leaves a free-running vehicle on its
+  last setpoint for 2h s of its time, which moves metrics on a loaded machine.
+
+A metrics flight during which the daemon logged "telemetry stale" (0.3 s of wall time
+without a datagram, which not even 30 % loss produces) was stopped by the machine, not the
+link, and is flown again once. The largest gap between setpoints (vehicle time) is
+printed for every case (`pytest -s`).
 """
 
 from __future__ import annotations
@@ -64,6 +74,11 @@ MISSION = REPO / "tests" / "data" / "fault_step.yaml"
 SPEED = 2.0  # vehicle time / wall time, at most (slower on a loaded machine)
 FENCE_ALT_M, FENCE_RADIUS_M = 5.0, 5.0  # tests/data/fault_step.yaml's geofence
 TILT_MAX_DEG = 12.0  # config/quad_thesis.yaml limits.tilt_max_deg
+#: lockstep flights (clean baseline and loss): each setpoint takes effect exactly this long
+#: after the telemetry it answers, and the vehicle waits for it only then; a lost frame is
+#: covered by the answer to any of the next 3 (module docstring)
+LOCKSTEP_DEADLINE_MS = 40.0
+LOCKSTEP_WALL_TIMEOUT_S = 0.1  # then the vehicle runs on with the setpoint it has
 LOITER, LAND = px4_custom_mode("AUTO.LOITER"), px4_custom_mode("AUTO.LAND")
 OFFBOARD = px4_custom_mode("OFFBOARD")
 
@@ -116,11 +131,14 @@ def fly_through_proxy(
     seed: int = 1,
     onset_alt_m: float | None = None,
     fly_args: tuple[str, ...] = (),
+    lockstep_deadline_ms: float | None = None,
 ) -> Flight:
     """Start the vehicle, the proxy and `autopilot fly`; return what happened.
 
     ``onset_alt_m``: the faults start once the vehicle, armed in OFFBOARD, first reports
     this altitude [m] (None: from the start). ``fly_args``: more `autopilot fly` options.
+    ``lockstep_deadline_ms``: fly the vehicle in lockstep (:data:`LOCKSTEP_DEADLINE_MS`)
+    instead of free-running at :data:`SPEED`.
     """
     p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = UdpFaultProxy(
@@ -152,11 +170,16 @@ def fly_through_proxy(
 
     proxy.listeners.append(listen)
     proxy.start()
-    sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
-    sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
-    params = log_dir.parent / f"{log_dir.name}-params.json"
-    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
-    sitl_cmd += ["--params-file", str(params)]
+    if lockstep_deadline_ms is None:
+        sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
+        sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
+        params = log_dir.parent / f"{log_dir.name}-params.json"
+        params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
+        sitl_cmd += ["--params-file", str(params)]
+    else:  # lockstep: the vehicle's clock waits for the daemon (module docstring)
+        sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=0.0)
+        sitl_cmd += ["--lockstep-deadline-ms", f"{lockstep_deadline_ms:g}"]
+        sitl_cmd += ["--lockstep-wall-timeout", f"{LOCKSTEP_WALL_TIMEOUT_S:g}"]
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json", "--log", str(log_dir),
@@ -166,6 +189,11 @@ def fly_through_proxy(
     with open(log_dir.parent / f"{log_dir.name}-sitl.log", "w") as sl:
         sitl = subprocess.Popen(sitl_cmd, cwd=REPO, stdout=sl, stderr=subprocess.STDOUT)
         try:
+            # the vehicle first (as a powered-up Pixhawk): on a loaded machine its start-up
+            # alone can outlast the daemon's 10 s wait for a heartbeat
+            cap = time.monotonic() + 120.0
+            while proxy.vehicle_time_s is None and time.monotonic() < cap:
+                time.sleep(0.05)
             fly = subprocess.run(fly_cmd, cwd=REPO, capture_output=True, text=True, timeout=240)
             # the vehicle's heartbeat after the daemon exited (1 Hz of its clock)
             t_end = proxy.vehicle_time_s or 0.0
@@ -254,11 +282,15 @@ def machine_stalled(f: Flight) -> bool:
 
 
 def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
-    """A flight whose metrics are compared: flown again, once, if the machine stalled it."""
-    f = fly_through_proxy(log_dir, faults)
+    """A flight whose metrics are compared: in lockstep (a loaded machine slows it down but
+    does not change it), flown again once if the machine stalled it all the same."""
+    f = fly_through_proxy(log_dir, faults, lockstep_deadline_ms=LOCKSTEP_DEADLINE_MS)
     if machine_stalled(f):
         print(f"[campaign] {log_dir}: the machine stalled the flight (telemetry stale); again")
-        f = fly_through_proxy(log_dir.with_name(log_dir.name + "-again"), faults)
+        f = fly_through_proxy(
+            log_dir.with_name(log_dir.name + "-again"), faults,
+            lockstep_deadline_ms=LOCKSTEP_DEADLINE_MS,
+        )  # fmt: skip
     return f
 
 
