@@ -455,6 +455,11 @@ def _launch(mode, instance, lock, speed, udp, workdir, bundle):
             cmd += ["--speed", f"{speed:g}"]
         if udp:
             cmd.append("--udp")
+        # PX4 runs in its own session (stopped as a group), so it would outlive a test run
+        # killed with SIGKILL on a shared machine; SIGTERM it when its parent dies
+        setpriv = shutil.which("setpriv")
+        if setpriv:
+            cmd = [setpriv, "--pdeathsig", "TERM", *cmd]
         with open(console_path, "wb") as out:
             proc = subprocess.Popen(
                 cmd,
