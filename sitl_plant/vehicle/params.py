@@ -236,7 +236,7 @@ def px4_flight_param_defs() -> list[ParamDef]:
     i, r = PARAM_TYPE_INT32, PARAM_TYPE_REAL32
     return [
         ParamDef("COM_ARM_WO_GPS", 1, i),
-        ParamDef("COM_DL_LOSS_T", 40, i),
+        ParamDef("COM_DL_LOSS_T", 10, i),  # PX4 SITL at speed S: 10 S
         ParamDef("COM_FAIL_ACT_T", 5, r),
         ParamDef("COM_POSCTL_NAVL", 0, i),
         ParamDef("COM_RC_IN_MODE", 1, i),
@@ -244,7 +244,7 @@ def px4_flight_param_defs() -> list[ParamDef]:
         ParamDef("COM_TAKEOFF_ACT", 0, i),
         ParamDef("COM_LOW_BAT_ACT", 2, i),
         ParamDef("COM_ARM_AUTH_REQ", 0, i),
-        ParamDef("COM_RC_LOSS_T", 2, r),
+        ParamDef("COM_RC_LOSS_T", 0.5, r),  # PX4 SITL at speed S: 0.5 S
         ParamDef("MPC_ACC_HOR", 3, r),
         ParamDef("MPC_ACC_HOR_MAX", 5, r),
         ParamDef("MPC_ACC_DOWN_MAX", 3, r),
