@@ -53,7 +53,7 @@ def test_px4_answers_only_its_first_client_and_the_hub_shares_it(px4_factory):
     # ... but a second client on the same port, after the first is gone, is not
     with Px4Link(direct, px4.sysid) as second:
         with pytest.raises(Px4Unavailable):
-            second.wait_clock(wall_cap_s=5.0)
+            second.wait_clock(wall_cap_s=3.0)  # PX4 streams at 50 Hz: 3 s is ample
     # WHEN the offboard link (not yet used) is put behind a hub
     px4.share_links()
     assert px4.offboard_url != f"udpout:127.0.0.1:{px4.ports['offboard_listen']}"
