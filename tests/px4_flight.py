@@ -1,5 +1,5 @@
-"""Helpers for flights against real PX4: the daemon as a subprocess, a relay that sees its
-setpoints, and a step mission shortened for the test budget."""
+"""Helpers for flights against real PX4: the daemon as a subprocess and a relay that sees
+its setpoints."""
 
 from __future__ import annotations
 
@@ -10,24 +10,10 @@ import sys
 import threading
 from pathlib import Path
 
-import yaml
 from pymavlink.dialects.v20 import common as M
 
 REPO = Path(__file__).resolve().parent.parent
 STEP_MISSION = REPO / "config" / "missions" / "step.yaml"
-
-
-def short_step_mission(dest: Path, hover_s: float = 4.0, hold_s: float = 10.0) -> Path:
-    """config/missions/step.yaml with shorter hover and hold (same take-off, step, land)."""
-    doc = yaml.safe_load(STEP_MISSION.read_text())
-    for item in doc["items"]:
-        if "hover" in item:
-            item["hover"]["duration_s"] = hover_s
-        if "step" in item:
-            item["step"]["hold_s"] = hold_s
-    doc["name"] = "thesis_step_short"
-    dest.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return dest
 
 
 def fly_command(mission: Path, url: str, sysid: int, log_dir: Path, *extra: str) -> list[str]:
