@@ -154,7 +154,7 @@ def test_generic_sender_thrust_is_ignored():
         (4, 5, md.ACCEPTED, 84148224),
         (4, 2, md.ACCEPTED, 33816576),
         (4, 4, md.TEMPORARILY_REJECTED, 50593792),  # no mission uploaded
-        (1, 0, md.TEMPORARILY_REJECTED, 50593792),  # MANUAL: no RC
+        (1, 0, md.ACCEPTED, 65536),  # MANUAL disarmed, no RC: accepted (PX4 SIH)
         (9, 0, md.TEMPORARILY_REJECTED, 50593792),  # unknown main mode
     ],
 )
@@ -171,7 +171,7 @@ def test_command_int_path_and_unknown_command():
     assert gcs.command(SET_MODE, 1, 3, 0, as_int=True).result == md.ACCEPTED
     assert gcs.command(31000).result == md.UNSUPPORTED
     assert gcs.command(M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1).result == md.UNSUPPORTED
-    assert gcs.command(ARM, 0.5).result == md.DENIED  # neither arm nor disarm
+    assert gcs.command(ARM, 0.5) is None  # neither arm nor disarm: no ACK (PX4)
 
 
 def test_commands_for_another_vehicle_or_component_are_ignored():
@@ -205,7 +205,7 @@ def test_takeoff_land_rtl_mission_start_commands():
     assert vp.commander.mode.custom_mode == 100925440
     assert gcs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == md.ACCEPTED
     assert vp.commander.mode.custom_mode == 84148224
-    assert gcs.command(M.MAV_CMD_MISSION_START, 0, 0).result == md.TEMPORARILY_REJECTED
+    assert gcs.command(M.MAV_CMD_MISSION_START, 0, 0).result == md.DENIED  # PX4: no mission
 
 
 def test_takeoff_refused_without_position():

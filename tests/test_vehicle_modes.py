@@ -110,9 +110,10 @@ def test_disarm_in_air_refused_unless_forced():
         (FlightMode.AUTO_LAND, Readiness(attitude_valid=False), False),
         (FlightMode.AUTO_MISSION, Readiness(mission_valid=False), False),
         (FlightMode.AUTO_MISSION, Readiness(mission_valid=True), True),
-        (FlightMode.MANUAL, Readiness(), False),
-        (FlightMode.STABILIZED, Readiness(), False),
-        (FlightMode.ACRO, Readiness(), False),
+        # PX4 v1.14.3 SIH: accepted while disarmed without RC (arming is refused, below)
+        (FlightMode.MANUAL, Readiness(), True),
+        (FlightMode.STABILIZED, Readiness(), True),
+        (FlightMode.ACRO, Readiness(), True),
     ],
 )
 def test_mode_requirements(mode, readiness, ok):
@@ -123,6 +124,14 @@ def test_mode_requirements(mode, readiness, ok):
     res = c.request_mode(mode, readiness, 0.0)
     assert (res == md.ACCEPTED) is ok
     assert c.mode is (mode if ok else before)
+
+
+@pytest.mark.parametrize("mode", [FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ALTCTL])
+def test_manual_modes_cannot_be_armed_or_entered_armed_without_rc(mode):
+    c = Commander(mode=mode)
+    assert c.arm(Readiness(), 0.0) == md.TEMPORARILY_REJECTED
+    armed = Commander(mode=FlightMode.POSCTL, armed=True)
+    assert armed.request_mode(mode, Readiness(landed=False), 0.0) == md.TEMPORARILY_REJECTED
 
 
 @pytest.mark.parametrize(

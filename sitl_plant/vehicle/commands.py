@@ -26,7 +26,8 @@ from sitl_plant.vehicle.telemetry import KNOWN_STREAMS
 if TYPE_CHECKING:
     from sitl_plant.vehicle.core import Link, VirtualPixhawk
 
-Handler = Callable[["VirtualPixhawk", "Link", list[float], Readiness], int]
+#: a handler returns the MAV_RESULT, or None for "no COMMAND_ACK" (as PX4 does for some)
+Handler = Callable[["VirtualPixhawk", "Link", list[float], Readiness], int | None]
 
 
 def _finite(*vals: float) -> bool:
@@ -34,14 +35,17 @@ def _finite(*vals: float) -> bool:
 
 
 # ----------------------------------------------------------------- arming and modes
-def arm_disarm(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int:
-    """COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 21196 force."""
+def arm_disarm(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int | None:
+    """COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 21196 force.
+
+    Any other param1: no COMMAND_ACK at all (PX4 v1.14.3 SIH sends none)."""
     force = p[1] == md.FORCE_MAGIC
     if p[0] == 1.0:
         return vp.commander.arm(r, vp.t_s, force)
     if p[0] == 0.0:
         return vp.commander.disarm(r, vp.t_s, force)
-    return md.DENIED
+    vp.count("arm_bad_param1")
+    return None
 
 
 def do_set_mode(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int:
@@ -92,18 +96,13 @@ def nav_return_to_launch(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readin
 
 # ----------------------------------------------------------------- missions
 def mission_start(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int:
-    """MISSION_START: param1 first item."""
+    """MISSION_START: param1 first item; DENIED without a mission (PX4)."""
+    if not vp.mission.items:
+        return md.DENIED
     if math.isfinite(p[0]) and p[0] >= 0 and vp.mission.set_current(int(p[0])):
         vp.navigator.set_current(int(p[0]))
     vp._load_mission()
     return vp.commander.request_mode(FlightMode.AUTO_MISSION, r, vp.t_s)
-
-
-def do_set_mission_current(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int:
-    if math.isfinite(p[0]) and vp.mission.set_current(int(p[0])):
-        vp.navigator.set_current(int(p[0]))
-        return md.ACCEPTED
-    return md.DENIED
 
 
 def do_change_speed(vp: VirtualPixhawk, ln: Link, p: list[float], r: Readiness) -> int:
@@ -168,7 +167,6 @@ HANDLERS: dict[int, Handler] = {
     M.MAV_CMD_NAV_LAND: nav_land,
     M.MAV_CMD_NAV_RETURN_TO_LAUNCH: nav_return_to_launch,
     M.MAV_CMD_MISSION_START: mission_start,
-    M.MAV_CMD_DO_SET_MISSION_CURRENT: do_set_mission_current,
     M.MAV_CMD_DO_CHANGE_SPEED: do_change_speed,
     M.MAV_CMD_DO_SET_HOME: do_set_home,
     M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: request_autopilot_capabilities,
@@ -178,8 +176,10 @@ HANDLERS: dict[int, Handler] = {
 }
 
 
-def execute(vp: VirtualPixhawk, ln: Link, cmd: int, p: list[float]) -> int:
-    """Run command ``cmd`` with params ``p`` (7 floats); returns the MAV_RESULT."""
+def execute(vp: VirtualPixhawk, ln: Link, cmd: int, p: list[float]) -> int | None:
+    """Run command ``cmd`` with params ``p`` (7 floats); returns the MAV_RESULT (None: send
+    no COMMAND_ACK). MAV_CMD_DO_SET_MISSION_CURRENT is UNSUPPORTED, as on PX4 v1.14.3 (the
+    MISSION_SET_CURRENT message sets the current item)."""
     handler = HANDLERS.get(cmd)
     if handler is None:
         return md.UNSUPPORTED

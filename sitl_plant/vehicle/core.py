@@ -491,7 +491,8 @@ class VirtualPixhawk:
             local_position_valid=self.position_valid,
             global_position_valid=self.position_valid,
             home_valid=self.home_enu is not None,
-            offboard_stream_ok=self.offboard.stream_ok(self.t_s, loss_t),
+            # PX4 checks freshness only: one keep-alive younger than COM_OF_LOSS_T
+            offboard_stream_ok=self.offboard.fresh(self.t_s, loss_t),
             offboard_fresh=self.offboard.fresh(self.t_s, loss_t),
             mission_valid=len(self.mission.items) > 0,
             landed=self.land.landed,
@@ -930,10 +931,12 @@ class VirtualPixhawk:
         else:
             p += [msg.param5, msg.param6, msg.param7]
         result = self._command(ln, int(msg.command), p)
+        if result is None:  # PX4 sends no COMMAND_ACK for this one
+            return
         ack = self._builder.mav.command_ack_encode(msg.command, result, 0, 0, src[0], src[1])
         ln.pack(ack)
 
-    def _command(self, ln: Link, cmd: int, p: list[float]) -> int:
+    def _command(self, ln: Link, cmd: int, p: list[float]) -> int | None:
         """Execute one command (:func:`sitl_plant.vehicle.commands.execute`); MAV_RESULT."""
         return commands.execute(self, ln, cmd, p)
 

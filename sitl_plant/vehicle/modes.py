@@ -259,7 +259,9 @@ class Commander:
     ) -> str | None:
         """None if ``mode`` may be entered (or armed in, ``arming``), else the reason."""
         if mode not in SUPPORTED_MODES:
-            return "no manual control input"
+            # PX4 v1.14.3 SIH accepts MANUAL / STABILIZED / ALTCTL / ACRO while disarmed
+            # without RC; arming (or switching armed) needs the manual control we lack
+            return "no manual control input" if (self.armed or arming) else None
         if not r.attitude_valid:
             return "attitude estimate invalid"
         if mode is FlightMode.OFFBOARD:

@@ -218,3 +218,15 @@ def test_mode_after_landing_from_offboard_and_arming_without_a_stream(off):
     assert off.wait_msg(lambda m: m.get_type() == "HEARTBEAT", 3.0, since) is not None
     assert not off.armed()
     assert math.isfinite(off.position().z)
+
+
+def test_one_fresh_setpoint_is_enough_to_arm_in_offboard(off):
+    """PX4's check is freshness only (newest keep-alive younger than COM_OF_LOSS_T)."""
+    _quiet(off)
+    assert off.set_mode("OFFBOARD") == ACCEPTED
+    off.send("set_attitude_target_send", off.now_ms, off.target, 1, 0x07, [1, 0, 0, 0], 0, 0, 0,
+             0.1)  # fmt: skip
+    off.sleep_sim(0.2)
+    r = off.arm()
+    off.disarm(force=True)
+    assert r == ACCEPTED
