@@ -451,6 +451,74 @@ def figures_from_dir(out: Path) -> dict | None:
     return flight_figures(meta)
 
 
+#: The ablation: each part of smc-nn-plus's product-loop design switched off on its own
+#: (``extra_gains.smc_nn_plus`` overrides).
+ABLATION = (
+    ("full design", {}),
+    ("no prediction (predict_s 0)", {"predict_s": 0.0}),
+    ("no observer: reported velocity, no DOB", {"vel_obs_omega": 0.0, "dob_omega": 0.0}),
+    ("velocity observer, no DOB", {"dob_omega": 0.0}),
+    ("DOB, no thrust effectiveness", {"thrust_adapt_rate": 0.0}),
+    ("DOB + ISM integral (k_i 0.5 / 1.0)", {"ki_xy": 0.5, "ki_z": 1.0}),
+    ("no NN adaptation (alpha, beta fixed)", {"use_alpha_nn": 0.0, "use_beta_nn": 0.0}),
+    ("no yaw limit", {"yaw_err_max_deg": 0.0}),
+    ("tilt cone 40 deg (the link clamps at 12)", {"tilt_margin_deg": -28.0}),
+)
+
+
+def ablation(sensors: str = "default", seed: int = 1) -> str:
+    """In-process ablation in the product loop (``--loop px4``): markdown table.
+
+    Each row flies step, step-mass120 and step-wind with one part switched off; figures
+    on the plant's true position (the in-process log): overshoot [%], time to stay within
+    +-0.10 m and +-0.02 m after the step [s].
+    """
+    import dataclasses
+
+    from autopilot.config import load_quad_config
+    from sitl_plant.scenario import load_scenario
+    from sitl_plant.simulate import simulate
+
+    base = load_quad_config()
+    rows = [
+        "| variant | scenario | overshoot x / y / z [%] | within ±0.10 m x / y / z [s] "
+        "| within ±0.02 m x / y / z [s] | status |\n|---|---|---|---|---|---|"
+    ]
+    for label, over in ABLATION:
+        extra = dict(base.extra_gains)
+        plus = dict(extra.get("smc_nn_plus", {}))
+        if "tilt_margin_deg" in over:
+            # a 40 deg cone: the margin cannot be negative, so the link limit is raised
+            lim = dataclasses.replace(base.limits, tilt_max_deg=40.5)
+            cfg0 = dataclasses.replace(base, limits=lim)
+            over = {}
+        else:
+            cfg0 = base
+        plus.update(over)
+        extra["smc_nn_plus"] = plus
+        cfg = dataclasses.replace(cfg0, extra_gains=extra)
+        for sc_name in ("step", "step-mass120", "step-wind"):
+            sc = load_scenario(sc_name)
+            sc = dataclasses.replace(
+                sc, world=dataclasses.replace(sc.world, sensors=sensors, seed=seed)
+            )
+            r = simulate(sc, cfg, "smc-nn-plus", loop="px4")
+            target = tuple(float(v) for v in r.log.ref_pos_enu_m[-1])
+            fig = step_hold_metrics(r.log.t_s, r.log.pos_enu_m, r.onset_s, r.hold_enu_m, target)
+            a = fig["axes"]
+            m = r.metrics.axes
+            rows.append(
+                f"| {label} | {sc_name} | "
+                + " / ".join(_fmt(a[k].overshoot_pct) for k in "xyz")
+                + " | "
+                + " / ".join(_fmt(a[k].settle_s, ".2f") for k in "xyz")
+                + " | "
+                + " / ".join(_fmt(m[k].reach_s, ".2f") for k in "xyz")
+                + f" | {r.status} |"
+            )
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--controllers", default=",".join((*CONTROLLERS, PX4_OWN)))
@@ -458,7 +526,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=1.0, help="PX4 SIH speed factor")
     ap.add_argument("--out", type=Path, default=None, help="keep the logs here")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON")
+    ap.add_argument(
+        "--ablation",
+        choices=("ideal", "default"),
+        default=None,
+        help="instead: the in-process ablation (--loop px4) with these sensors",
+    )
     args = ap.parse_args(argv)
+    if args.ablation:
+        print(ablation(args.ablation))
+        return 0
     workdir = args.out or Path(tempfile.mkdtemp(prefix="px4-step-"))
     rows = []
     for variant in args.variants.split(","):

@@ -109,6 +109,7 @@ extra_gains:                            # controllers beyond the thesis (docs/be
     yaw_err_max_deg: 20.0               # yaw setpoint within 20 deg of the heading (no ground wind-up)
     vel_obs_omega: 3.0                  # velocity observer on the position estimate [rad/s] (0 = reported velocity)
     dob_omega: 3.0                      # disturbance observer (3rd state), triple pole [rad/s]
+    dob_omega_z: 0.0                    # z observer pole [rad/s], 0 = dob_omega (5: worse in process)
     dob_max: 3.0                        # |estimated disturbance| bound [m/s^2]
     thrust_adapt_rate: 1.0               # thrust effectiveness rho learned from the vertical disturbance [1/s]
     drag_gamma: 0.0                     # online linear-drag coefficient (eq. 3.2 -C_d/m x') learning rate

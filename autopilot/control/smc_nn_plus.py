@@ -155,6 +155,7 @@ class SmcNnPlusGains:
     predict_s: float = _f(0.0, _NONNEG)
     vel_obs_omega: float = _f(0.0, _NONNEG)
     dob_omega: float = _f(0.0, _NONNEG)
+    dob_omega_z: float = _f(0.0, _NONNEG)
     thrust_adapt_rate: float = _f(0.0, _NONNEG)
     drag_gamma: float = _f(0.0, _NONNEG)
     drag_max: float = _f(2.0, _NONNEG)
@@ -571,6 +572,9 @@ class SmcNnPlusPosition:
             # disturbance observer: a third state b (the acceleration the model misses:
             # attitude-estimate bias, thrust error, wind), triple pole at -dob_omega
             self._obs_l1, self._obs_l2, self._obs_l3 = 3.0 * wd, 3.0 * wd * wd, wd**3
+        # the vertical axis has no attitude loop in its path: its observer may be faster
+        wz = gains.dob_omega_z if gains.dob_omega_z > 0.0 and wd > 0.0 else wd
+        self._obs_z = (3.0 * wz, 3.0 * wz * wz, wz**3) if wd > 0.0 else None
         self.dob_max = gains.dob_max
         self.drag_gamma = gains.drag_gamma if wd > 0.0 else 0.0
         self.drag_max = gains.drag_max
@@ -708,11 +712,12 @@ class SmcNnPlusPosition:
                 rx, ry, rz = px - ob[0], py - ob[1], pz - ob[2]
                 ob[0] += dt * (ob[3] + l1 * rx)
                 ob[1] += dt * (ob[4] + l1 * ry)
-                ob[2] += dt * (ob[5] + l1 * rz)
+                l1z, l2z, l3z = self._obs_z or (l1, l2, l3)
+                ob[2] += dt * (ob[5] + l1z * rz)
                 kd = self.drag_per_s  # the drag term of eq. 3.2, -C_d/m x', C_d/m learned
                 ob[3] += dt * (acx + ob[6] - kd * ob[3] + l2 * rx)
                 ob[4] += dt * (acy + ob[7] - kd * ob[4] + l2 * ry)
-                ob[5] += dt * (acz + ob[8] - kd * ob[5] + l2 * rz)
+                ob[5] += dt * (acz + ob[8] - kd * ob[5] + l2z * rz)
                 ta = self.thrust_adapt
                 if ta > 0.0 and l3 > 0.0:
                     # move the lasting vertical disturbance into the thrust effectiveness
@@ -737,8 +742,8 @@ class SmcNnPlusPosition:
                     )
                 if l3 > 0.0:
                     bm = self.dob_max
-                    for k, r in ((6, rx), (7, ry), (8, rz)):
-                        b = ob[k] + dt * l3 * r
+                    for k, r, g3 in ((6, rx, l3), (7, ry, l3), (8, rz, l3z)):
+                        b = ob[k] + dt * g3 * r
                         ob[k] = bm if b > bm else (-bm if b < -bm else b)
             vx, vy, vz = ob[3], ob[4], ob[5]
             kd = self.drag_per_s
