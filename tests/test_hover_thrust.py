@@ -53,7 +53,7 @@ def test_one_window_is_the_kalman_update_by_hand():
 def test_a_30_percent_wrong_hover_throttle_is_learned_in_a_few_seconds():
     # GIVEN MPC_THR_HOVER 0.5 but the vehicle hovers at 0.65 (+30 %), noisy velocity
     rng = np.random.default_rng(1)
-    est = HoverThrustEstimator(0.5, linear)
+    est = HoverThrustEstimator(0.5, linear, HoverThrustConfig(max_climb_m_s=0.0))  # open loop
     # WHEN a controller's thrust wanders around the truth for 3 s
     fly(est, 0.65, lambda t: 0.65 + 0.05 * math.sin(2.0 * t), 0.0, 3.0, noise=0.02, rng=rng)
     # THEN the estimate is within 1 % of the truth
@@ -72,7 +72,7 @@ def test_no_update_on_the_ground_tilted_or_saturated():
 
 
 def test_the_gate_rejects_an_impact():
-    est = HoverThrustEstimator(0.5, linear, HoverThrustConfig(delay_s=0.0))
+    est = HoverThrustEstimator(0.5, linear, HoverThrustConfig(delay_s=0.0, max_climb_m_s=0.0))
     fly(est, 0.5, 0.5, 0.0, 2.0)
     u_before = est.hover_thrust
     # a 60 m/s^2 jolt (landing impact, a gust on the estimate) within one window
@@ -119,4 +119,14 @@ def test_time_going_back_starts_a_new_window_and_keeps_the_estimate():
     assert est.update(1.0, 0.0, 1.0, 0.6, True) is False
     assert est.hover_thrust == u
     fly(est, 0.6, 0.6, 1.0, 2.0)
+    assert est.hover_thrust == pytest.approx(0.6, rel=0.01)
+
+
+def test_no_update_while_climbing_or_sinking():
+    # GIVEN a vehicle climbing at 1 m/s (drag and inflow change its thrust)
+    est = HoverThrustEstimator(0.5, linear, HoverThrustConfig(max_climb_m_s=0.4))
+    fly(est, 0.6, 0.6, 0.0, 2.0, v0=1.0)  # thrust = its hover: constant 1 m/s climb
+    assert est.updates == 0 and est.hover_thrust == pytest.approx(0.5, abs=1e-9)
+    # THEN at rest it learns
+    fly(est, 0.6, 0.6, 2.0, 5.0, v0=0.0)
     assert est.hover_thrust == pytest.approx(0.6, rel=0.01)

@@ -24,7 +24,8 @@ where dv_up / dt is the change of the vertical velocity over a window of at leas
 vehicle takes to turn a thrust command into acceleration, plus the estimate's delay).
 Integrating over a window instead of differentiating each sample keeps the measurement
 noise small without a low-pass filter and makes the pairing of thrust and acceleration
-exact in a hold. Random-walk process noise ``process_noise_per_s`` lets r follow a slow
+exact in a hold. Windows with a vertical speed above ``max_climb_m_s`` are skipped
+(drag). Random-walk process noise ``process_noise_per_s`` lets r follow a slow
 change (battery sag); innovations beyond ``gate_sigma`` standard deviations are rejected
 (a gust, a landing impact); windows with |1 - c| > 1 - cos(``max_tilt_deg``) or a saturated
 thrust are skipped. u_h is clamped to [``hover_min``, ``hover_max``].
@@ -62,6 +63,10 @@ class HoverThrustConfig:
         Bounds of the estimate [normalised thrust].
     thrust_sat : float
         Windows whose thrust reaches within this of 0 or 1 are skipped [-].
+    max_climb_m_s : float
+        Windows that start or end with a vertical speed above this are skipped [m/s]:
+        drag and the rotors' inflow change the thrust while climbing or sinking, which the
+        model (thrust alone) would read as a wrong hover thrust.
     gravity_m_s2 : float
         g [m/s^2].
     """
@@ -76,6 +81,7 @@ class HoverThrustConfig:
     hover_min: float = 0.1
     hover_max: float = 0.9
     thrust_sat: float = 0.02
+    max_climb_m_s: float = 0.4
     gravity_m_s2: float = 9.81
 
     def __post_init__(self) -> None:
@@ -83,7 +89,7 @@ class HoverThrustConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"hover thrust estimator: {name} must be > 0, got {v!r}")
-        for name in ("process_noise_per_s", "delay_s", "thrust_sat"):
+        for name in ("process_noise_per_s", "delay_s", "thrust_sat", "max_climb_m_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"hover thrust estimator: {name} must be >= 0, got {v!r}")
@@ -206,6 +212,9 @@ class HoverThrustEstimator:
         self._t_v, self._v0 = t_s, vel_up_m_s
         mean, ok = self._mean(t0 - cfg.delay_s, t_s - cfg.delay_s)
         if not ok or dt > 5.0 * cfg.window_s:
+            return False
+        vmax = cfg.max_climb_m_s
+        if vmax > 0.0 and (abs(v0) > vmax or abs(vel_up_m_s) > vmax):
             return False
         g = cfg.gravity_m_s2
         z = (vel_up_m_s - v0) / dt + g
