@@ -97,6 +97,14 @@ def test_every_bad_fly_option_is_one_line_and_exit_2():
         assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr, (opts, lines)
 
 
+def test_unusable_log_dir_is_a_usage_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = _fly_cli(str(REPO / "config" / "missions" / "step.yaml"), "--log", str(blocker / "d"))
+    assert r.returncode == 2 and "--log" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
 def test_options_in_range_pass_validation():
     from autopilot.cli_dispatch import build_parser
 

@@ -220,8 +220,13 @@ def main(args: argparse.Namespace) -> int:
     log_dir = Path(args.log) if args.log else None
     tlog = None
     if log_dir is not None:
-        log_dir.mkdir(parents=True, exist_ok=True)
-        tlog = log_dir / "flight.tlog"
+        try:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            tlog = log_dir / "flight.tlog"
+            open(tlog, "ab").close()  # noqa: SIM115 - writable? (before connecting)
+        except OSError as exc:
+            print(f"autopilot fly: --log {args.log}: {exc.strerror or exc}", file=err)
+            return int(ExitCode.USAGE)
     try:
         link = Transport(cfg.url, cfg.own_sysid, 191, tlog_path=tlog, signing_key=key)
     except (OSError, ValueError) as exc:
