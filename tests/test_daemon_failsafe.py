@@ -141,12 +141,16 @@ def test_link_loss_mid_flight_via_udp_proxy():
         proxy.close()
     assert res.code == ExitCode.LINK_LOST, res.message
     cut = marks["cut"]
-    # the daemon stopped commanding: no setpoint later than stale_abort_s (+ margin) after the cut
-    last_sp = max(t for t, _ in vlog.setpoints)
-    assert last_sp - cut < cfg.stale_abort_s + 0.5
-    # the hand-back request reached the vehicle within the bound
+    # the hand-back request reached the vehicle, and the daemon stopped commanding with it
+    # (the exact 1 s threshold is checked in simulated time in tests/test_daemon_clocked.py;
+    # here the wall clock is only a generous cap, so a loaded machine is not a failure)
     req = [(t, m) for t, m in vlog.mode_requests if m in ("AUTO.LOITER", "AUTO.LAND")]
     assert req and req[0][1] == mode
+    last_sp = max(t for t, _ in vlog.setpoints)
+    assert last_sp - cut < cfg.stale_abort_s + 3.0
+    t_req = min(t for t, c, _ in vlog.commands if c == 176 and t > cut)
+    n_after = sum(1 for t, _ in vlog.setpoints if t > t_req + 0.1)
+    assert n_after == 0, f"{n_after} setpoints after the hand-back request"
     assert v.mode in ("AUTO.LOITER", "AUTO.LAND")
     # PX4's own offboard-loss failsafe (POSCTL) never had to act
     assert "POSCTL" not in [m for _, m in vlog.modes]
