@@ -153,3 +153,53 @@ def test_cli_mission_validate_deep_yaml_exit_2(tmp_path):
         timeout=60,
     )
     assert r.returncode == 2 and "nesting deeper" in r.stderr and "Traceback" not in r.stderr
+
+
+def _udp_sock():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.3)
+    return s
+
+
+def _recv_all(s) -> int:
+    n = 0
+    while True:
+        try:
+            s.recvfrom(65535)
+            n += 1
+        except (TimeoutError, OSError):
+            return n
+
+
+def test_transport_answers_one_peer_and_drops_strangers_after_the_lock():
+    """pymavlink's udpin writes to every address it heard from; our Transport writes to
+    one: the last valid MAVLink sender before the lock, the locked peer after it."""
+    from conftest import free_udp_port
+
+    from autopilot.link.transport import Transport
+
+    port = free_udp_port()
+    t = Transport(f"udpin:127.0.0.1:{port}", 245, 191)
+    vehicle, stranger = _udp_sock(), _udp_sock()
+    try:
+        hb = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+        t.send(hb)  # nobody spoke yet: nothing to answer, no error
+        vehicle.sendto(hb.pack(mavlink2.MAVLink(None, 1, 1)), ("127.0.0.1", port))
+        time.sleep(0.05)
+        msgs = t.drain()
+        assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+        addr = msgs[0]._src_addr
+        assert addr == vehicle.getsockname()
+        t.lock_peer(addr)
+        stranger.sendto(b"\xfe garbage", ("127.0.0.1", port))
+        stranger.sendto(hb.pack(mavlink2.MAVLink(None, 1, 1)), ("127.0.0.1", port))
+        time.sleep(0.05)
+        assert t.drain() == [] and t.dropped_foreign == 2
+        for _ in range(5):
+            t.send(hb)
+        assert _recv_all(vehicle) == 5 and _recv_all(stranger) == 0
+    finally:
+        t.close()
+        vehicle.close()
+        stranger.close()
