@@ -403,8 +403,8 @@ class Daemon:
                 f"({self.exceptions} exceptions): PX4's offboard-loss failsafe has the vehicle",
             )
             return
-        if self.sm.phase is O.Phase.ABORTING:
-            return  # already handing back; the loop carries on with the hold stream
+        if self.sm.phase in (O.Phase.ABORTING, O.Phase.LANDING):
+            return  # already handed back / handing back: the loop carries on
         reason = f"internal error ({text})"
         mode = self._safe_mode("AUTO.LOITER")
         self._do(
@@ -1022,6 +1022,10 @@ class Daemon:
         except Exception as exc:  # noqa: BLE001
             self._note_exception(exc)
         code, message = self.finish.code, self.finish.message
+        if code == O.ExitCode.OK and self.first_exception is not None:
+            # handed back and landed, but our code raised on the way: not a clean flight
+            code = O.ExitCode.INTERNAL_ERROR
+            message = f"{message}, but an internal error occurred ({self.first_exception})"
         try:
             self._event(f"exit {int(code)} ({code.name}): {message}")
         except Exception as exc:  # noqa: BLE001

@@ -685,3 +685,25 @@ def test_a_full_disk_or_closed_console_never_stops_the_hand_over(tmp_path):
     assert res.code == ExitCode.OK, res.message
     assert "No space left" in res.summary["link"]["log_write_error"]
     assert (tmp_path / "log" / "summary.json").exists()
+
+
+def test_exception_while_landing_keeps_the_landing():
+    """An exception after the hand-over to AUTO.LAND does not turn it into a LOITER; the
+    flight lands, and the exit code still says that our code failed (17)."""
+
+    def setup(v):
+        orig = v.drain
+
+        def drain():
+            if v.mode == "AUTO.LAND" and v.armed and not getattr(v, "_raised", False):
+                v._raised = True
+                raise RuntimeError("late fault")
+            return orig()
+
+        v.drain = drain
+
+    res, v, d = fly(vehicle_setup=setup)
+    assert res.code == ExitCode.INTERNAL_ERROR, res.message
+    assert res.message.startswith("landed and disarmed, but an internal error occurred")
+    assert "AUTO.LOITER" not in requested(v) and not v.armed
+    assert res.summary["link"]["exceptions"] == 1
