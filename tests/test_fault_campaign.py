@@ -25,29 +25,24 @@ load, as PX4's timeouts and the plant's physics count it (a wall-clock delay wou
 100 ms of vehicle time at 2x, and less on a loaded machine that slows the vehicle down).
 Every assertion is on the vehicle's clock; wall-clock limits are generous caps only.
 
-Two ways to run the vehicle, one per kind of case:
+The vehicle runs **free** (PX4-like: no `--lockstep-offboard`) at `--speed 2`.
+Lockstep would hide a delay (the setpoint takes effect at the deadline whenever it
+arrives, and the proxy's vehicle clock would stand still with the vehicle's) and distorts
+a loss: with the default 10 ms deadline each lost frame stalls the vehicle until its wall
+timeout; with a longer deadline the control delay grows, and a vehicle released by the
+timeout runs on as fast as the machine allows (tried: 30 % loss then cost 14-45 % of z
+reach time in lockstep, about 1 % free-running). At 2x, PX4's one second of COM_OF_LOSS_T
+would be half a second of wall time, so the vehicle's COM_OF_LOSS_T is scaled by the speed
+(2 s): the wall-time tolerance of a real vehicle.
 
-* **Lockstep** (`--lockstep-offboard --lockstep-deadline-ms 40 --lockstep-wall-timeout
-  0.1`) for the clean baseline and the loss cases, whose metrics are compared: each
-  setpoint takes effect exactly 40 ms (vehicle time) after the telemetry it answers and the
-  vehicle waits for it only then, so a loaded machine slows the flight down without
-  changing it. A lost frame is covered by the answer to any of the next three (with the
-  default 10 ms deadline every lost frame would stall the vehicle until the wall timeout);
-  a run of lost frames longer than that leaves the vehicle on the setpoint it has after
-  0.1 s of wall time, which is what a loss does.
-* **Free-running** at `--speed 2` (PX4-like) for the delay, jitter, duplication,
-  reordering and garbage cases: lockstep would hide a delay (the setpoint takes effect at
-  the deadline whenever it arrives, and the proxy's vehicle clock would stand still with
-  the vehicle's). At 2x, PX4's one second of COM_OF_LOSS_T would be half a second of wall
-  time, so the vehicle's COM_OF_LOSS_T is scaled by the speed (2 s): the same wall-time
-  tolerance as a real vehicle. These cases assert completion or the hand-over, not
-  metrics: a daemon descheduled for h s of wall time leaves a free-running vehicle on its
-  last setpoint for 2h s of its time, which moves metrics on a loaded machine.
-
-A metrics flight during which the daemon logged "telemetry stale" (0.3 s of wall time
-without a datagram, which not even 30 % loss produces) was stopped by the machine, not the
-link, and is flown again once. The largest gap between setpoints (vehicle time) is
-printed for every case (`pytest -s`).
+A free-running vehicle is not load-proof: a daemon or proxy descheduled for h s of wall
+time leaves it on its last setpoint for 2h s of its time. The metrics flights (clean, loss)
+therefore detect that (:func:`machine_stalled`: a setpoint gap above 0.15 s of vehicle
+time around the step at the proxy, which sees them before any fault, or "telemetry
+stale" in the daemon's events) and are flown again, three attempts in all; if the
+machine stalls every one, the test fails and says so. The other cases assert completion
+or the hand-over, not metrics. The largest setpoint gap is printed for every case
+(`pytest -s`).
 """
 
 from __future__ import annotations
@@ -74,11 +69,7 @@ MISSION = REPO / "tests" / "data" / "fault_step.yaml"
 SPEED = 2.0  # vehicle time / wall time, at most (slower on a loaded machine)
 FENCE_ALT_M, FENCE_RADIUS_M = 5.0, 5.0  # tests/data/fault_step.yaml's geofence
 TILT_MAX_DEG = 12.0  # config/quad_thesis.yaml limits.tilt_max_deg
-#: lockstep flights (clean baseline and loss): each setpoint takes effect exactly this long
-#: after the telemetry it answers, and the vehicle waits for it only then; a lost frame is
-#: covered by the answer to any of the next 3 (module docstring)
-LOCKSTEP_DEADLINE_MS = 40.0
-LOCKSTEP_WALL_TIMEOUT_S = 0.1  # then the vehicle runs on with the setpoint it has
+HOLD_S = 7.0  # tests/data/fault_step.yaml's step hold
 LOITER, LAND = px4_custom_mode("AUTO.LOITER"), px4_custom_mode("AUTO.LAND")
 OFFBOARD = px4_custom_mode("OFFBOARD")
 
@@ -131,14 +122,11 @@ def fly_through_proxy(
     seed: int = 1,
     onset_alt_m: float | None = None,
     fly_args: tuple[str, ...] = (),
-    lockstep_deadline_ms: float | None = None,
 ) -> Flight:
     """Start the vehicle, the proxy and `autopilot fly`; return what happened.
 
     ``onset_alt_m``: the faults start once the vehicle, armed in OFFBOARD, first reports
     this altitude [m] (None: from the start). ``fly_args``: more `autopilot fly` options.
-    ``lockstep_deadline_ms``: fly the vehicle in lockstep (:data:`LOCKSTEP_DEADLINE_MS`)
-    instead of free-running at :data:`SPEED`.
     """
     p_daemon, p_hil, p_off, p_front = free_udp_ports(4)
     proxy = UdpFaultProxy(
@@ -170,16 +158,11 @@ def fly_through_proxy(
 
     proxy.listeners.append(listen)
     proxy.start()
-    if lockstep_deadline_ms is None:
-        sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
-        sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
-        params = log_dir.parent / f"{log_dir.name}-params.json"
-        params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
-        sitl_cmd += ["--params-file", str(params)]
-    else:  # lockstep: the vehicle's clock waits for the daemon (module docstring)
-        sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=0.0)
-        sitl_cmd += ["--lockstep-deadline-ms", f"{lockstep_deadline_ms:g}"]
-        sitl_cmd += ["--lockstep-wall-timeout", f"{LOCKSTEP_WALL_TIMEOUT_S:g}"]
+    sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
+    sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
+    params = log_dir.parent / f"{log_dir.name}-params.json"
+    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
+    sitl_cmd += ["--params-file", str(params)]
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
         "--connect", f"udpin:127.0.0.1:{p_daemon}", "--json", "--log", str(log_dir),
@@ -270,28 +253,87 @@ def _ended_safe(f: Flight) -> None:
     assert not armed or mode in (LOITER, LAND), (base, mode)
 
 
-def machine_stalled(f: Flight) -> bool:
-    """True when the daemon saw its telemetry go stale (0.3 s of wall time without any).
+#: largest gap between the daemon's setpoints at the proxy [s of vehicle time] for a flight
+#: not stalled by the machine. The proxy sees the setpoints before any fault, and the daemon
+#: sends at 100 Hz, re-sending on a timer when telemetry is late: quiet-machine flights,
+#: lossy ones included, stay below 0.1 s; a daemon or proxy descheduled for 75 ms of wall
+#: time (at 2x) exceeds it.
+STALL_GAP_S = 0.15
+STALL_ATTEMPTS = 3
 
-    The vehicle sends about 300 datagrams per second of its time; not even 30 % loss
-    drops 0.3 s of them in a row (p ~ 0.3^90), so a stale spell means that the machine
-    stopped the proxy or the daemon, not that the link did: the flight then measures the
-    machine's load, not the faults."""
+
+def step_window_gap_s(f: Flight) -> float:
+    """Largest setpoint gap [s of vehicle time] from 1 s before the step to the end of its
+    hold (the part of the flight the compared metrics measure); nan if unknown."""
+    import re
+
     events = f.log_dir / "events.txt"
-    return events.exists() and "telemetry stale" in events.read_text()
+    m = re.search(r"mission clock started at vehicle t=([0-9.]+)", events.read_text())
+    onset = f.summary.get("onset_s")
+    if m is None or onset is None:
+        return math.nan
+    t0 = float(m.group(1)) + onset - 1.0
+    t1 = t0 + 1.0 + HOLD_S
+    ts = [r[1] for r in f.report["setpoints_t"] if r[1] is not None and t0 <= r[1] <= t1]
+    return max((b - a for a, b in zip(ts, ts[1:], strict=False)), default=math.nan)
+
+
+def machine_stalled(f: Flight) -> bool:
+    """True when the machine, not the link, disturbed the measured part of the flight: a
+    setpoint gap above :data:`STALL_GAP_S` around the step (:func:`step_window_gap_s`), or
+    the daemon's telemetry going stale (0.3 s of wall time without a datagram, which not
+    even 30 % loss produces: p ~ 0.3^90)."""
+    events = f.log_dir / "events.txt"
+    if not events.exists():
+        return False
+    gap = step_window_gap_s(f)
+    return "telemetry stale" in events.read_text() or not gap <= STALL_GAP_S
 
 
 def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
-    """A flight whose metrics are compared: in lockstep (a loaded machine slows it down but
-    does not change it), flown again once if the machine stalled it all the same."""
-    f = fly_through_proxy(log_dir, faults, lockstep_deadline_ms=LOCKSTEP_DEADLINE_MS)
-    if machine_stalled(f):
-        print(f"[campaign] {log_dir}: the machine stalled the flight (telemetry stale); again")
-        f = fly_through_proxy(
-            log_dir.with_name(log_dir.name + "-again"), faults,
-            lockstep_deadline_ms=LOCKSTEP_DEADLINE_MS,
-        )  # fmt: skip
-    return f
+    """A flight whose metrics are compared, free-running (the faithful, PX4-like model of
+    a lossy link); flown again, up to :data:`STALL_ATTEMPTS` times in all, while the
+    machine stalls it. Every attempt stalled fails the test, saying so."""
+    gaps = []
+    for k in range(STALL_ATTEMPTS):
+        f = fly_through_proxy(log_dir.with_name(f"{log_dir.name}-{k}"), faults)
+        if not machine_stalled(f):
+            return f
+        gaps.append(round(step_window_gap_s(f), 3))
+        print(f"[campaign] {log_dir}: the machine stalled attempt {k + 1} (gap {gaps[-1]} s)")
+    pytest.fail(
+        f"the machine stalled all {STALL_ATTEMPTS} attempts (largest setpoint gaps {gaps} s "
+        "of vehicle time): these metrics would measure the machine's load, not the link"
+    )
+
+
+def window_metrics(f: Flight) -> dict:
+    """Per-axis step metrics over the hold [onset, onset + 7 s] from flight.npz (the
+    summary's RMS also covers the hand-over to AUTO.LAND, whose length varies)."""
+    import numpy as np
+
+    from autopilot.metrics import flight_metrics
+
+    s = f.summary
+    with np.load(f.log_dir / "flight.npz") as z:
+        a = {k: z[k] for k in z.files}
+    t = a["t_mission_s"]
+    m = (t >= 0.0) & (t <= s["onset_s"] + HOLD_S)
+    pos = np.stack([a[f"pos_enu_m_{c}"][m] for c in "xyz"], 1)
+    ref = np.stack([a[f"ref_pos_enu_m_{c}"][m] for c in "xyz"], 1)
+    eul = np.stack([a[f"euler_rad_{c}"][m] for c in ("phi", "theta", "psi")], 1)
+    fm = flight_metrics(
+        t[m], pos, ref, eul, np.zeros_like(pos), s["onset_s"], tuple(s["hold_enu_m"])
+    )
+    return {
+        ax: {
+            "reach_s": v.reach_s,
+            "overshoot_pct": v.overshoot_pct,
+            "sse_m": v.sse_m,
+            "rms_m": v.rms_m,
+        }
+        for ax, v in fm.axes.items()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -339,8 +381,9 @@ def test_packet_loss_flight_completes_within_15_percent_of_clean(name, clean, tm
     assert f.summary["message"] == "landed and disarmed"
     dropped = f.report["stats"]["down"]["dropped"] / max(1, f.report["stats"]["down"]["received"])
     assert abs(dropped - CASES[name].down.loss) < 0.05  # the loss did happen
-    assert clean.summary["metrics"] and f.summary["metrics"], f.summary.get("metrics_note")
-    assert _metrics_close(f.summary["metrics"], clean.summary["metrics"]) == []
+    base, got = window_metrics(clean), window_metrics(f)
+    print(f"[campaign] {name} window metrics {got}; clean {base}")
+    assert _metrics_close(got, base) == []
 
 
 @pytest.mark.parametrize("name", ["delay50", "jitter40", "dup30", "reorder30", "garbage50"])
