@@ -30,7 +30,7 @@ Lockstep would hide a delay (the setpoint takes effect at the deadline whenever 
 arrives, and the proxy's vehicle clock would stand still with the vehicle's) and distorts
 a loss: with the default 10 ms deadline each lost frame stalls the vehicle until its wall
 timeout; with a longer deadline the control delay grows, and a vehicle released by the
-timeout runs on as fast as the machine allows (tried: 30 % loss then cost 14-45 % of z
+timeout runs on as fast as the machine allows (tried: 30 % loss then cost 14-46 % of
 reach time in lockstep, about 1 % free-running). At 2x, PX4's one second of COM_OF_LOSS_T
 would be half a second of wall time, so the vehicle's COM_OF_LOSS_T is scaled by the speed
 (2 s): the wall-time tolerance of a real vehicle.
