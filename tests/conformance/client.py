@@ -10,6 +10,7 @@ real time, the loaded machine slower).
 from __future__ import annotations
 
 import math
+import socket
 import struct
 import threading
 import time
@@ -73,6 +74,10 @@ class Client:
         self.c = mavutil.mavlink_connection(
             url, source_system=source_system, source_component=source_component, dialect="common"
         )
+        try:  # a loaded machine: let the kernel hold bursts while this thread waits
+            self.c.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except (AttributeError, OSError):
+            pass
         self._lock = threading.Lock()
         self._cv = threading.Condition()
         self.now_ms = 0
@@ -307,15 +312,39 @@ class Client:
         end = time.monotonic() + 60.0
         count = None
         seen = 0
+        last_new = time.monotonic()
         while time.monotonic() < end:
             for _, _, m, n in self._new(since, seen):
                 seen = n
                 if m.get_type() == "PARAM_VALUE":
                     got[m.param_id] = m
                     count = m.param_count
+                    last_new = time.monotonic()
             if count is not None and len(got) >= count:
                 break
+            if time.monotonic() - last_new > 1.5:  # the list is over: fetch what was lost
+                break
             time.sleep(0.05)
+        # as MAVSDK and QGC do: read the indices that were lost (a loaded machine drops)
+        for _ in range(3):
+            if count is None:
+                break
+            have = {pv.param_index for pv in got.values()}
+            missing = [i for i in range(count) if i not in have]
+            if not missing:
+                break
+            since = time.monotonic()
+            for i in missing:
+                self.send("param_request_read_send", self.target, 1, b"", i)
+            end = time.monotonic() + 3.0
+            seen = 0
+            while time.monotonic() < end and len(have) < count:
+                for _, _, m, n in self._new(since, seen):
+                    seen = n
+                    if m.get_type() == "PARAM_VALUE":
+                        got[m.param_id] = m
+                        have.add(m.param_index)
+                time.sleep(0.05)
         return got
 
     def param(self, name: str, timeout_s: float = 3.0):

@@ -28,8 +28,9 @@ class Relay:
         self.down = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # toward the clients
         self.down.bind(("127.0.0.1", 0))
         self.port = self.down.getsockname()[1]
-        self.up.setblocking(False)
-        self.down.setblocking(False)
+        for sock in (self.up, self.down):
+            sock.setblocking(False)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.clients: dict[tuple[str, int], float] = {}
         self.from_vehicle = 0
         self._stop = threading.Event()

@@ -8,8 +8,6 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from tests.conformance.conftest import differs
-
 pytestmark = [pytest.mark.conformance, pytest.mark.timeout(300)]
 
 ACCEPTED, TEMP_REJ, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -40,17 +38,14 @@ def test_command_ack(off, cmd, params, result):
     assert off.result(cmd, *params) == result
 
 
-@differs(virtual="PX4 answers DENIED; the virtual Pixhawk TEMPORARILY_REJECTED")
 def test_mission_start_without_a_mission_is_denied(off):
     assert off.result(M.MAV_CMD_MISSION_START, 0, 0) == DENIED
 
 
-@differs(virtual="PX4 v1.14.3 does not handle DO_SET_MISSION_CURRENT (UNSUPPORTED)")
 def test_set_mission_current_is_unsupported(off):
     assert off.result(M.MAV_CMD_DO_SET_MISSION_CURRENT, 5) == UNSUPPORTED
 
 
-@differs(virtual="PX4 sends no COMMAND_ACK for ARM_DISARM param1 not 0/1; ours DENIED")
 def test_arm_with_a_bad_param1_gets_no_answer(off):
     assert off.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 2, tries=1, timeout_s=1.0) is None
 
@@ -72,13 +67,12 @@ def test_arm_in_loiter_is_accepted_then_disarm(off):
     assert off.wait_armed(False, 2.0)
 
 
-@differs(
-    virtual="PX4 accepts MANUAL/STABILIZED/ALTCTL while disarmed without RC; "
-    "the virtual Pixhawk refuses them (TEMPORARILY_REJECTED)"
-)
 @pytest.mark.parametrize("mode", ["MANUAL", "STABILIZED", "ALTCTL"])
-def test_manual_modes_accepted_disarmed(off, mode):
+def test_manual_modes_accepted_disarmed_but_not_armed(off, mode):
+    """Without RC, PX4 accepts the manual modes while disarmed; arming there is refused."""
     assert off.set_mode(mode) == ACCEPTED
+    assert off.wait_mode(mode, 3.0)
+    assert off.arm() == TEMP_REJ
 
 
 def test_takeoff_without_arming_is_accepted(off):

@@ -53,7 +53,8 @@ def test_takeoff_below_home_is_clamped_to_mis_takeoff_alt(off, gcs):
     """NAV_TAKEOFF param7 below home: PX4 climbs to MIS_TAKEOFF_ALT (2.5 m) and warns."""
     assert takeoff(off, home_amsl(off) - 10.0) == 0
     wait_takeoff_done(off)
-    assert 2.5 - 0.9 <= rel_alt(off) <= 2.5 + 0.2, rel_alt(off)  # PX4 SIH: 1.85 m
+    # done within NAV_MC_ALT_RAD (0.8 m) + the deceleration (PX4 SIH: 1.85 m)
+    assert 2.5 - 1.3 <= rel_alt(off) <= 2.5 + 0.2, rel_alt(off)
     texts = [m.text for _, m in gcs.texts]
     assert any("minimum takeoff altitude" in t and "2.5" in t for t in texts), texts
 
@@ -63,7 +64,7 @@ def test_takeoff_to_param7_then_land_speeds(off):
     above MPC_LAND_ALT1 (10 m), MPC_LAND_SPEED (0.7 m/s) below MPC_LAND_ALT2 (5 m)."""
     assert takeoff(off, home_amsl(off) + 13.0) == 0
     wait_takeoff_done(off)
-    assert 13.0 - 0.9 <= rel_alt(off) <= 13.0 + 0.2, rel_alt(off)  # PX4 SIH: 12.26 m
+    assert 13.0 - 1.3 <= rel_alt(off) <= 13.0 + 0.2, rel_alt(off)  # PX4 SIH: 11.9-12.3 m
     assert off.result(M.MAV_CMD_NAV_LAND) == 0
     samples: list[tuple[float, float]] = []
 

@@ -63,7 +63,12 @@ def test_autopilot_version(off):
 
 
 def test_sys_status_bits_mavsdk_reads(off):
-    ss = off.wait_msg("SYS_STATUS", 3.0)
+    # PX4 SIH drops PREARM_CHECK for a while after a flight ("horizontal velocity
+    # unstable"): wait as a MAVSDK user waits for health
+    assert off.wait_until(
+        lambda: off.last["SYS_STATUS"].onboard_control_sensors_health & PREARM, 15.0
+    )
+    ss = off.last["SYS_STATUS"]
     for bit in (GYRO, MAG, GPS):
         assert ss.onboard_control_sensors_enabled & bit
     for bit in (GYRO, ACCEL, MAG, GPS):

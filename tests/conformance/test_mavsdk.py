@@ -33,12 +33,14 @@ async def _until(pred, obs, sim_s: float, wall_cap_s: float = 90.0) -> bool:
 
 
 def test_mavsdk_health_params_takeoff_offboard_position_land(vehicle, off):
+    """``off`` (pymavlink) is the vehicle-clock observer and settles the vehicle after."""
+
     async def flow() -> None:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(cfg) as m:
             await m.add_any_connection(vehicle.offboard.mavsdk_url)
             s = await m.first_autopilot(timeout_s=20.0)
-            tel, act, off, par = TelemetryAsync(s), ActionAsync(s), OffboardAsync(s), ParamAsync(s)
+            tel, act, ob, par = TelemetryAsync(s), ActionAsync(s), OffboardAsync(s), ParamAsync(s)
 
             async def healthy() -> bool:
                 h = await tel.health()
@@ -56,15 +58,15 @@ def test_mavsdk_health_params_takeoff_offboard_position_land(vehicle, off):
             assert await _until(up, off, 25.0), "take-off"
             p = await tel.position_velocity_ned()
             target = PositionNedYaw(p.position.north_m + 3.0, p.position.east_m, -4.0, 0.0)
-            await off.set_position_ned(target)
-            await off.start()
+            await ob.set_position_ned(target)
+            await ob.start()
 
             async def there() -> bool:
                 q = (await tel.position_velocity_ned()).position
                 return math.hypot(q.north_m - target.north_m, q.down_m + 4.0) < 0.5
 
             assert await _until(there, off, 20.0), "offboard position NED"
-            await off.stop()
+            await ob.stop()
             await act.land()
 
             async def disarmed() -> bool:

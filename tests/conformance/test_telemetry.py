@@ -31,8 +31,20 @@ PX4_ONLY = ("DISTANCE_SENSOR", "SCALED_PRESSURE", "VIBRATION", "PING", "UTM_GLOB
 
 
 def _rates(c, sim_s: float = 4.0) -> dict[str, float]:
-    cnt = Counter(m.get_type() for _, m in c.collect(sim_s))
-    return {k: v / sim_s for k, v in cnt.items()}
+    """Rates of what the vehicle sent [Hz, vehicle time]: counts received, corrected for
+    the datagrams our side dropped (MAVLink sequence gaps) on a loaded machine."""
+    msgs = c.collect(sim_s)
+    cnt = Counter(m.get_type() for _, m in msgs)
+    seqs = [m.get_seq() for _, m in msgs if m.get_srcComponent() == 1]
+    sent = 1 + sum((b - a) % 256 for a, b in zip(seqs, seqs[1:], strict=False))
+    kept = len(seqs) / sent if seqs else 1.0
+    return {k: v / sim_s / kept for k, v in cnt.items()}
+
+
+def _defaults(c, names) -> None:
+    """Back to the default rates (MAVSDK and other tests set their own on the link)."""
+    for name in names:
+        c.result(M.MAV_CMD_SET_MESSAGE_INTERVAL, getattr(M, f"MAVLINK_MSG_ID_{name}"), 0)
 
 
 def _check(rates: dict[str, float], expected: dict[str, float]) -> None:
@@ -45,10 +57,12 @@ def _check(rates: dict[str, float], expected: dict[str, float]) -> None:
 
 
 def test_offboard_link_rates(off):
+    _defaults(off, [k for k in OFFBOARD_RATES if k != "HEARTBEAT"])
     _check(_rates(off), OFFBOARD_RATES)
 
 
 def test_gcs_link_rates(gcs):
+    _defaults(gcs, [k for k in GCS_RATES if k != "HEARTBEAT"])
     _check(_rates(gcs), GCS_RATES)
 
 
