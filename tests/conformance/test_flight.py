@@ -75,7 +75,7 @@ def test_takeoff_to_param7_then_land_speeds(off):
 
     assert off.wait_until(record, 45.0), "not disarmed after landing"
     high = [vz for h, vz in samples if 10.5 < h < 12.0]
-    low = [vz for h, vz in samples if 0.8 < h < 2.5]
+    low = [vz for h, vz in samples if 1.5 < h < 3.5]  # above the crawl zone (ALT3 1 m)
     assert high and low
     assert abs(sum(high) / len(high) - 1.5) < 0.25, high
     assert abs(sum(low) / len(low) - 0.7) < 0.2, low

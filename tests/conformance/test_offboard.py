@@ -19,9 +19,14 @@ INT32, REAL32 = M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_REAL32
 
 
 def _quiet(c: Client) -> None:
-    """No setpoint for longer than COM_OF_LOSS_T: the next test starts from no stream."""
+    """No setpoint for longer than COM_OF_LOSS_T: the next test starts from no stream;
+    and the preflight checks pass (PX4 SIH fails them for a while after a flight), so an
+    arming refusal below is the offboard check's."""
     c.stream(None)
     c.sleep_sim(1.3)
+    assert c.wait_until(
+        lambda: c.last["SYS_STATUS"].onboard_control_sensors_health & 0x10000000, 15.0
+    ), "preflight checks failing"
 
 
 def _arm_in_offboard_after(c: Client, start_stream) -> int | None:

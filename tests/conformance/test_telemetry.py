@@ -36,7 +36,10 @@ def _rates(c, sim_s: float = 4.0) -> dict[str, float]:
     msgs = c.collect(sim_s)
     cnt = Counter(m.get_type() for _, m in msgs)
     seqs = [m.get_seq() for _, m in msgs if m.get_srcComponent() == 1]
-    sent = 1 + sum((b - a) % 256 for a, b in zip(seqs, seqs[1:], strict=False))
+    sent = 1
+    for a, b in zip(seqs, seqs[1:], strict=False):
+        d = (b - a) % 256
+        sent += d if 1 <= d <= 16 else 1  # a small gap: dropped here; else another stream
     kept = len(seqs) / sent if seqs else 1.0
     return {k: v / sim_s / kept for k, v in cnt.items()}
 
@@ -62,7 +65,9 @@ def test_offboard_link_rates(off):
 
 
 def test_gcs_link_rates(gcs):
-    _defaults(gcs, [k for k in GCS_RATES if k != "HEARTBEAT"])
+    # no reset here: on PX4's "normal"-mode link SET_MESSAGE_INTERVAL(id, 0) does not
+    # restore the link's start rates (ATTITUDE came back at ~16 Hz, not 50); nothing in
+    # the suite changes the GCS link's rates before this test
     _check(_rates(gcs), GCS_RATES)
 
 
