@@ -30,8 +30,11 @@ from pymavlink.dialects.v20 import common as M
 from tests.conformance.client import Client
 from tests.conformance.relay import Relay
 
-#: simulation speed of both vehicles (x real time); clients live on the vehicle clock
+#: simulation speed (x real time); clients live on the vehicle clock. PX4 SIH at 4x on
+#: this loaded 2-core machine ends in "Preflight Fail: High Accelerometer Bias" after a
+#: few minutes (its EKF on a jittery lockstep), so PX4 runs at 2x by default.
 SPEED = float(os.environ.get("CONFORMANCE_SPEED", "4"))
+PX4_SPEED = float(os.environ.get("CONFORMANCE_PX4_SPEED", "2"))
 BACKENDS = ("px4", "virtual")
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -102,10 +105,10 @@ def _start_px4() -> Backend:
     sys.path.insert(0, str(ROOT / "tests"))
     from px4_harness import start_or_fail
 
-    px4 = start_or_fail("sih", speed=SPEED)
+    px4 = start_or_fail("sih", speed=PX4_SPEED)
     off = Relay(("127.0.0.1", px4.ports["offboard_listen"]))
     gcs = Relay(("127.0.0.1", px4.ports["gcs_listen"]))
-    return Backend("px4", px4.sysid, off, gcs, SPEED, stop=px4.stop)
+    return Backend("px4", px4.sysid, off, gcs, PX4_SPEED, stop=px4.stop)
 
 
 def _start_virtual() -> Backend:

@@ -9,6 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from tests.conformance.client import Client, mode_name
+from tests.conformance.conftest import differs
 
 pytestmark = [pytest.mark.conformance, pytest.mark.timeout(300)]
 
@@ -127,3 +128,23 @@ def test_posctl_flies_manual_control(off):
     assert abs(c.z - b.z) < 1.0
     sticks["x"] = 0
     off.stream(None)
+
+
+@differs(
+    virtual="POSCTL maps the sticks to a velocity (5 m/s at half stick); PX4's "
+    "MPC_POS_MODE 4 to an acceleration with expo and jerk limits (2.6 m in 4 s)"
+)
+def test_posctl_half_stick_distance_like_px4(off):
+    assert takeoff(off) == 0
+    wait_takeoff_done(off)
+    sticks = {"x": 0}
+    off.stream(lambda: off.send("manual_control_send", off.target, sticks["x"], 0, 500, 0, 0))
+    off.sleep_sim(0.5)
+    assert off.set_mode("POSCTL") == 0
+    off.sleep_sim(1.0)
+    a = off.position()
+    sticks["x"] = 500
+    off.sleep_sim(4.0)
+    b = off.position()
+    off.stream(None)
+    assert 1.5 < math.hypot(b.x - a.x, b.y - a.y) < 5.0  # PX4 SIH: 2.6 m
