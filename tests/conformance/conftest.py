@@ -186,4 +186,13 @@ def settle(c: Client) -> None:
         c.disarm(force=True)
         c.wait_armed(False, sim_s=3.0)
     c.set_mode("LOITER")
+    # PX4 SIH fails its preflight checks for a while after a landing ("horizontal
+    # velocity unstable"): the next test starts armable
+    c.wait_until(
+        lambda: (
+            "SYS_STATUS" in c.last
+            and c.last["SYS_STATUS"].onboard_control_sensors_health & 0x10000000
+        ),
+        30.0,
+    )
     time.sleep(0.05)

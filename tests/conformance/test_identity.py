@@ -66,7 +66,7 @@ def test_sys_status_bits_mavsdk_reads(off):
     # PX4 SIH drops PREARM_CHECK for a while after a flight ("horizontal velocity
     # unstable"): wait as a MAVSDK user waits for health
     assert off.wait_until(
-        lambda: off.last["SYS_STATUS"].onboard_control_sensors_health & PREARM, 15.0
+        lambda: off.last["SYS_STATUS"].onboard_control_sensors_health & PREARM, 30.0
     )
     ss = off.last["SYS_STATUS"]
     for bit in (GYRO, MAG, GPS):

@@ -25,7 +25,7 @@ def _quiet(c: Client) -> None:
     c.stream(None)
     c.sleep_sim(1.3)
     assert c.wait_until(
-        lambda: c.last["SYS_STATUS"].onboard_control_sensors_health & 0x10000000, 15.0
+        lambda: c.last["SYS_STATUS"].onboard_control_sensors_health & 0x10000000, 30.0
     ), "preflight checks failing"
 
 
@@ -38,6 +38,9 @@ def _arm_in_offboard_after(c: Client, start_stream) -> int | None:
     c.set_mode("OFFBOARD")
     c.sleep_sim(0.2)
     r = c.arm()
+    if r != ACCEPTED:  # once more, still streaming (PX4 SIH refuses now and then under load)
+        c.sleep_sim(0.5)
+        r = c.arm()
     c.stream(None)
     c.disarm(force=True)
     c.wait_armed(False, 2.0)
