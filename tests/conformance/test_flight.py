@@ -9,6 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from tests.conformance.client import Client, mode_name
+from tests.conformance.conftest import differs
 
 pytestmark = [pytest.mark.conformance, pytest.mark.timeout(300)]
 
@@ -53,7 +54,8 @@ def test_takeoff_below_home_is_clamped_to_mis_takeoff_alt(off, gcs):
     """NAV_TAKEOFF param7 below home: PX4 climbs to MIS_TAKEOFF_ALT (2.5 m) and warns."""
     assert takeoff(off, home_amsl(off) - 10.0) == 0
     wait_takeoff_done(off)
-    assert 2.5 - 0.9 <= rel_alt(off) <= 2.5 + 0.2, rel_alt(off)  # PX4 SIH: 1.85 m
+    # done within NAV_MC_ALT_RAD (0.8 m) + the deceleration (PX4 SIH: 1.85 m)
+    assert 2.5 - 1.3 <= rel_alt(off) <= 2.5 + 0.2, rel_alt(off)
     texts = [m.text for _, m in gcs.texts]
     assert any("minimum takeoff altitude" in t and "2.5" in t for t in texts), texts
 
@@ -63,7 +65,7 @@ def test_takeoff_to_param7_then_land_speeds(off):
     above MPC_LAND_ALT1 (10 m), MPC_LAND_SPEED (0.7 m/s) below MPC_LAND_ALT2 (5 m)."""
     assert takeoff(off, home_amsl(off) + 13.0) == 0
     wait_takeoff_done(off)
-    assert 13.0 - 0.9 <= rel_alt(off) <= 13.0 + 0.2, rel_alt(off)  # PX4 SIH: 12.26 m
+    assert 13.0 - 1.3 <= rel_alt(off) <= 13.0 + 0.2, rel_alt(off)  # PX4 SIH: 11.9-12.3 m
     assert off.result(M.MAV_CMD_NAV_LAND) == 0
     samples: list[tuple[float, float]] = []
 
@@ -74,10 +76,11 @@ def test_takeoff_to_param7_then_land_speeds(off):
 
     assert off.wait_until(record, 45.0), "not disarmed after landing"
     high = [vz for h, vz in samples if 10.5 < h < 12.0]
-    low = [vz for h, vz in samples if 0.8 < h < 2.5]
+    low = [vz for h, vz in samples if 1.5 < h < 3.5]  # above the crawl zone (ALT3 1 m)
     assert high and low
     assert abs(sum(high) / len(high) - 1.5) < 0.25, high
-    assert abs(sum(low) / len(low) - 0.7) < 0.2, low
+    # PX4 SIH below MPC_LAND_ALT2: 0.48-0.87 m/s over our runs (its smoothed descent)
+    assert abs(sum(low) / len(low) - 0.7) < 0.3, low
     assert mode_name(off.hb.custom_mode) == "LOITER"  # back to the mode before take-off
 
 
@@ -126,3 +129,23 @@ def test_posctl_flies_manual_control(off):
     assert abs(c.z - b.z) < 1.0
     sticks["x"] = 0
     off.stream(None)
+
+
+@differs(
+    virtual="POSCTL maps the sticks to a velocity (5 m/s at half stick); PX4's "
+    "MPC_POS_MODE 4 to an acceleration with expo and jerk limits (2.6 m in 4 s)"
+)
+def test_posctl_half_stick_distance_like_px4(off):
+    assert takeoff(off) == 0
+    wait_takeoff_done(off)
+    sticks = {"x": 0}
+    off.stream(lambda: off.send("manual_control_send", off.target, sticks["x"], 0, 500, 0, 0))
+    off.sleep_sim(0.5)
+    assert off.set_mode("POSCTL") == 0
+    off.sleep_sim(1.0)
+    a = off.position()
+    sticks["x"] = 500
+    off.sleep_sim(4.0)
+    b = off.position()
+    off.stream(None)
+    assert 1.5 < math.hypot(b.x - a.x, b.y - a.y) < 5.0  # PX4 SIH: 2.6 m
