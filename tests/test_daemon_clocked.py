@@ -152,6 +152,9 @@ def _fly(cut_at_alt_m: float, cut_for_s: float, **cfg):
     def wait(timeout_s: float) -> bool:  # cut the downlink at altitude, restore later
         if "cut" not in marks and d.mission_t0 is not None and v.alt_m >= cut_at_alt_m:
             v.cut, marks["cut"] = True, v.t
+            # the hold's thrust: the daemon's hover thrust (MPC_THR_HOVER, then learned in
+            # flight by autopilot/thrust.py; nothing updates it while telemetry is silent)
+            marks["hover"] = d.thrust.hover_thrust_norm
         if "cut" in marks and v.cut and v.t - marks["cut"] >= cut_for_s:
             v.cut, marks["restore"] = False, v.t
         return orig_wait(timeout_s)
@@ -179,13 +182,13 @@ def test_stale_over_0p3_s_holds_level_hover_then_resumes():
     cut, restore = marks["cut"], marks["restore"]
     period = 1.0 / cfg.rate_hz
     during = [(t, m) for t, m in v.setpoints if cut < t < restore]
-    held = [(t, m) for t, m in during if _level_at_hover(m, v.hover)]
+    held = [(t, m) for t, m in during if _level_at_hover(m, marks["hover"])]
     assert held, "no level-hover setpoints while telemetry was stale"
     # the hold starts within 2 periods of the 0.3 s threshold, and nothing but the hold
     # is sent from then until telemetry returns
     first_hold = held[0][0]
     assert cut + 0.3 - 1e-9 <= first_hold <= cut + 0.3 + 2 * period
-    assert all(_level_at_hover(m, v.hover) for t, m in during if t > first_hold)
+    assert all(_level_at_hover(m, marks["hover"]) for t, m in during if t > first_hold)
     # the stream never dropped while holding (keep-alive at >= 2/3 of the rate)
     gaps = [b[0] - a[0] for a, b in zip(during, during[1:], strict=False)]
     assert max(gaps) <= 1.5 * period + 1e-6
@@ -209,4 +212,4 @@ def test_stale_over_1_s_requests_handback_and_stops_commanding(mode):
     after = [t for t, _ in v.setpoints if t > req[0][0]]
     assert after == [], "the daemon must stop commanding once it hands the vehicle back"
     held = [m for t, m in v.setpoints if cut + 0.3 + 2 * period < t < req[0][0]]
-    assert held and all(_level_at_hover(m, v.hover) for m in held)
+    assert held and all(_level_at_hover(m, marks["hover"]) for m in held)
