@@ -427,7 +427,8 @@ def runs():
 #: 5.42 / 5.42 / 7.87 s, 3.1 / 3.1 / 2.0 %; mass120 5.42 / 5.41 / 8.44 s, 3.2 / 3.2 / 2.5 %;
 #: wind 6.29 / 3.53 / 7.95 s, 9.6 / 2.8 / 1.9 %) plus a margin for the PX4 inner-loop model,
 #: which is still being validated against PX4: a regression (the old design: 137 %) fails.
-#: The issue's in-process goals (1.7 / 1.7 / 2.7 s, 1 %) are NOT met (the 11.5 deg tilt budget and the plan it allows; see the docs).
+#: The issue's in-process goals (1.7 / 1.7 / 2.7 s, 1 %) are NOT met (the 11.5 deg tilt
+#: budget and the plan it allows; see docs/controllers.md).
 PRODUCT_MAX = {
     "step": ((6.0, 6.0, 9.0), (4.0, 4.0, 3.0)),
     "step-mass120": ((6.0, 6.0, 9.5), (4.0, 4.0, 3.5)),
