@@ -8,7 +8,9 @@ PX4's own position controller, side by side (issue 10, section 3).
 For every (variant, controller) a fresh PX4 SIH is started through
 :func:`sitl_plant.px4.start_px4` (free instance, always stopped), so no flight inherits
 another's estimator state. Variants: ``sih`` (PX4's default quad), ``sih-mass120``
-(``SIH_MASS`` +20 % before arming, MPC_THR_HOVER left nominal). Our controllers fly
+(``SIH_MASS`` +20 % before arming, MPC_THR_HOVER left nominal), and ``virtual`` (our
+virtual Pixhawk, ``sitl-plant run`` with default sensor noise and its estimator, no PX4;
+``--variants virtual``). Our controllers fly
 ``config/missions/step.yaml`` as a subprocess ``autopilot fly --connect
 udpout:127.0.0.1:<14580+N> --log DIR``. PX4's own position controller flies the same
 mission reference as SET_POSITION_TARGET_LOCAL_NED position setpoints (a small pymavlink
@@ -105,35 +107,68 @@ def fly_ours(
         proc.kill()
         stdout, stderr = proc.communicate()
     (out / "stderr.txt").write_text(stderr)
+    return _result_from_log(out, proc.returncode, stdout)
+
+
+def fly_virtual(controller: str, out: Path, mission: Path = MISSION, timeout_s: float = 240.0):
+    """``autopilot fly`` against our virtual Pixhawk (``sitl-plant run``, default sensors and
+    its honest estimator, lockstep as fast as both sides compute); no ground-truth stream."""
+    from autopilot.commands.demo import free_udp_ports, sitl_command
+
+    out.mkdir(parents=True, exist_ok=True)
+    p_daemon, p_hil, p_off = free_udp_ports(3)
+    sitl_cmd = sitl_command(p_daemon, p_hil, p_off, realistic=True)
+    with open(out / "sitl.log", "w") as sl:
+        sitl = subprocess.Popen(sitl_cmd, cwd=ROOT, stdout=sl, stderr=subprocess.STDOUT)
+        try:
+            cmd = [
+                sys.executable, "-m", "autopilot.cli", "fly", str(mission),
+                "--connect", f"udpin:127.0.0.1:{p_daemon}", "--controller", controller,
+                "--log", str(out), "--json",
+            ]  # fmt: skip
+            fly = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+        finally:
+            sitl.terminate()
+            try:
+                sitl.wait(15)
+            except subprocess.TimeoutExpired:
+                sitl.kill()
+    (out / "stderr.txt").write_text(fly.stderr)
+    return _result_from_log(out, fly.returncode, fly.stdout)
+
+
+def _result_from_log(out: Path, code: int, stdout: str) -> dict:
+    """What a daemon flight directory holds, in the form :func:`flight_figures` reads."""
     try:
         summary = json.loads(stdout) if stdout.strip() else {}
     except json.JSONDecodeError:
         summary = {}
     npz = out / "flight.npz"
     if not npz.exists():
-        return {"ok": False, "exit": proc.returncode, "why": stderr[-800:]}
+        return {"ok": False, "exit": code, "why": (out / "stderr.txt").read_text()[-800:]}
     log = np.load(npz)
     t_s = log["t_s"]
-    t_m = log["t_mission_s"]
-    t0 = float(t_s[0] - t_m[0])  # mission clock origin in vehicle time [s]
+    if t_s.size == 0:
+        return {"ok": False, "exit": code, "why": (out / "stderr.txt").read_text()[-800:]}
+    t0 = float(t_s[0] - log["t_mission_s"][0])
     series = series_from_tlog(out / "flight.tlog")
-    # the daemon's mission origin: LOCAL_POSITION_NED (ENU) minus its logged position
     est = series["est"]
     k = min(50, len(t_s))
     anchor = tuple(
         float(np.mean(np.interp(t_s[:k], est[0], est[1][:, i]) - log[f"pos_enu_m_{ax}"][:k]))
         for i, ax in enumerate("xyz")
     )
+    link = summary.get("link") or {}
     return {
-        "ok": proc.returncode == 0,
-        "exit": proc.returncode,
+        "ok": code == 0,
+        "exit": code,
         "summary": summary,
         "t0_s": t0,
         "anchor_enu_m": anchor,
         "series": series,
         "setpoints": len(t_s),
-        "interventions": (summary.get("link") or {}).get("interventions"),
-        "thrust_map": (summary.get("link") or {}).get("thrust_map"),
+        "interventions": link.get("interventions"),
+        "thrust_map": link.get("thrust_map"),
     }
 
 
@@ -411,16 +446,22 @@ def _jsonable(rows: list[dict]) -> list[dict]:
 def run_one(variant: str, controller: str, speed: float, workdir: Path) -> dict:
     """One fresh PX4 SIH, one flight; the row of the table."""
     t_wall = time.monotonic()
-    px4 = start_px4("sih", speed=speed)
-    try:
-        _prepare(px4, variant)
-        out = workdir / f"{variant}-{controller}"
+    out = workdir / f"{variant}-{controller}"
+    if variant == "virtual":
         if controller == PX4_OWN:
-            res = fly_px4_position(px4, out)
-        else:
-            res = fly_ours(px4, controller, out)
-    finally:
-        px4.stop()
+            return {"variant": variant, "controller": controller, "exit": None, "figures": None,
+                    "why": "the virtual Pixhawk has no position controller"}  # fmt: skip
+        res = fly_virtual(controller, out)
+    else:
+        px4 = start_px4("sih", speed=speed)
+        try:
+            _prepare(px4, variant)
+            if controller == PX4_OWN:
+                res = fly_px4_position(px4, out)
+            else:
+                res = fly_ours(px4, controller, out)
+        finally:
+            px4.stop()
     if "t0_s" in res:
         meta = {"t0_s": res["t0_s"], "anchor_enu_m": list(res["anchor_enu_m"])}
         (out / "meta.json").write_text(json.dumps(meta))
