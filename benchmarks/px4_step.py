@@ -137,6 +137,33 @@ def fly_virtual(controller: str, out: Path, mission: Path = MISSION, timeout_s: 
     return _result_from_log(out, fly.returncode, fly.stdout)
 
 
+def fly_external(controller: str, out: Path, mission: Path = MISSION) -> dict:
+    """PX4 ``external`` (airframe none_iris) flying our plant (``sitl-plant run --autopilot
+    external --hil-tcp``, default sensors), real time; ``autopilot fly`` on PX4's port."""
+    out.mkdir(parents=True, exist_ok=True)
+    px4 = start_px4("external", wait=False)
+    plant = None
+    try:
+        cmd = [
+            sys.executable, "-m", "sitl_plant.cli", "run", "--autopilot", "external",
+            "--hil-tcp", f"127.0.0.1:{px4.ports['sim_tcp']}",
+            "--autopilot-sysid", str(px4.sysid), "--initial-heading-deg", "90",
+        ]  # fmt: skip
+        with open(out / "plant.log", "w") as pl:
+            plant = subprocess.Popen(cmd, cwd=ROOT, stdout=pl, stderr=subprocess.STDOUT)
+        px4.wait_ready(120.0)
+        time.sleep(20.0)  # local position valid about 20 s after boot (shared notes)
+        return fly_ours(px4, controller, out, mission)
+    finally:
+        px4.stop()
+        if plant is not None:
+            plant.terminate()
+            try:
+                plant.wait(15)
+            except subprocess.TimeoutExpired:
+                plant.kill()
+
+
 def _result_from_log(out: Path, code: int, stdout: str) -> dict:
     """What a daemon flight directory holds, in the form :func:`flight_figures` reads."""
     try:
@@ -447,7 +474,12 @@ def run_one(variant: str, controller: str, speed: float, workdir: Path) -> dict:
     """One fresh PX4 SIH, one flight; the row of the table."""
     t_wall = time.monotonic()
     out = workdir / f"{variant}-{controller}"
-    if variant == "virtual":
+    if variant == "external":
+        if controller == PX4_OWN:
+            return {"variant": variant, "controller": controller, "exit": None, "figures": None,
+                    "why": "not flown"}  # fmt: skip
+        res = fly_external(controller, out)
+    elif variant == "virtual":
         if controller == PX4_OWN:
             return {"variant": variant, "controller": controller, "exit": None, "figures": None,
                     "why": "the virtual Pixhawk has no position controller"}  # fmt: skip
