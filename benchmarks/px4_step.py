@@ -147,7 +147,9 @@ def fly_external(controller: str, out: Path, mission: Path = MISSION) -> dict:
         cmd = [
             sys.executable, "-m", "sitl_plant.cli", "run", "--autopilot", "external",
             "--hil-tcp", f"127.0.0.1:{px4.ports['sim_tcp']}",
-            "--autopilot-sysid", str(px4.sysid), "--initial-heading-deg", "90",
+            "--autopilot-sysid", str(px4.sysid),
+            # PX4's none_iris mixes for a quad X: the thesis airframe's arms rotated 45 deg
+            "--set", "airframe.geometry=x",
         ]  # fmt: skip
         with open(out / "plant.log", "w") as pl:
             plant = subprocess.Popen(cmd, cwd=ROOT, stdout=pl, stderr=subprocess.STDOUT)

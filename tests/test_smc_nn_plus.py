@@ -466,3 +466,27 @@ def test_plus_tracks_the_zigzag_path_without_diverging(runs, quad_config):
     for axis, hi in TRACK_RMS_MAX.items():
         assert res.metrics.axes[axis].rms_m <= hi, axis
     assert res.metrics.axes["x"].sse_m <= 0.01
+
+
+def test_observer_survives_late_telemetry(quad_config):
+    # GIVEN the observer settled at rest, then samples arriving 0.3 s apart (a loaded
+    # machine) with the position 1 cm away: sub-steps keep the observer on the measurement
+    g = gains_from_extra(quad_config, "smc_nn_plus", SmcNnPlusGains)
+    pos = SmcNnPlusPosition(quad_config, dataclasses.replace(g, use_smooth_ref=0.0))
+    ref = Reference(0.0, (0.0, 0.0, 2.0))
+    for k in range(200):
+        pos.update(0.01 * k, _state(), ref)
+    t = 2.0
+    for _ in range(20):
+        t += 0.3
+        out = pos.update(t, _state(pos=(0.01, 0.0, 2.0)), ref)
+    assert out.valid
+    assert pos._obs[0] == pytest.approx(0.01, abs=1e-3)
+    assert abs(pos._obs[3]) < 0.01 and abs(pos._obs[6]) < 0.05
+    # WHEN telemetry stops for 0.8 s and comes back 15 cm away (the vehicle drifted)
+    b = list(pos._obs[6:9])
+    pos.update(t + 0.8, _state(pos=(0.16, 0.0, 2.0)), ref)
+    # THEN the observer restarts at the measurement and the disturbance estimate is kept,
+    # not loaded with 0.8 s x L3 x 0.15 m = 3.2 m/s^2 of innovation
+    assert pos._obs[0] == 0.16
+    assert pos._obs[6:9] == b

@@ -668,6 +668,45 @@ class SmcNnPlusPosition:
         """s_i, alpha_i, beta_i, sigma_i of the last update."""
         return self._internals
 
+    def _observe(self, ob, px, py, pz, acx, acy, acz, dt, f, qx, qy) -> None:
+        """One observer step of ``dt`` [s] (see :meth:`update`): p, v, b, rho, drag."""
+        l2 = self._obs_l2
+        l1, l3 = self._obs_l1, self._obs_l3
+        rx, ry, rz = px - ob[0], py - ob[1], pz - ob[2]
+        ob[0] += dt * (ob[3] + l1 * rx)
+        ob[1] += dt * (ob[4] + l1 * ry)
+        l1z, l2z, l3z = self._obs_z or (l1, l2, l3)
+        ob[2] += dt * (ob[5] + l1z * rz)
+        kd = self.drag_per_s  # the drag term of eq. 3.2, -C_d/m x', C_d/m learned
+        ob[3] += dt * (acx + ob[6] - kd * ob[3] + l2 * rx)
+        ob[4] += dt * (acy + ob[7] - kd * ob[4] + l2 * ry)
+        ob[5] += dt * (acz + ob[8] - kd * ob[5] + l2z * rz)
+        ta = self.thrust_adapt
+        if ta > 0.0 and l3 > 0.0:
+            # move the lasting vertical disturbance into the thrust effectiveness
+            # rho (a wrong hover thrust, a heavier vehicle: a scale on U1, which
+            # then also scales the horizontal accelerations), keeping the model's
+            # vertical acceleration unchanged by the transfer
+            rho = self.thrust_gain
+            fz = f * (1.0 - 2.0 * (qx * qx + qy * qy))
+            if fz > 0.5 * self.g_m_s2:
+                d_rho = dt * ta * ob[8] / self.g_m_s2
+                new = min(2.0, max(0.5, rho + d_rho))
+                ob[8] -= (new - rho) / rho * fz
+                self.thrust_gain = new
+        gk = self.drag_gamma
+        if gk > 0.0:
+            # gradient adaptation of k on the innovation: more deceleration than
+            # modelled leaves the position behind the observer, r opposite to v
+            vv = ob[3] * ob[3] + ob[4] * ob[4] + ob[5] * ob[5]
+            k = kd - dt * gk * (rx * ob[3] + ry * ob[4] + rz * ob[5]) / (0.25 + vv)
+            self.drag_per_s = 0.0 if k < 0.0 else (self.drag_max if k > self.drag_max else k)
+        if l3 > 0.0:
+            bm = self.dob_max
+            for k, r, g3 in ((6, rx, l3), (7, ry, l3), (8, rz, l3z)):
+                b = ob[k] + dt * g3 * r
+                ob[k] = bm if b > bm else (-bm if b < -bm else b)
+
     def update(self, t_s: float, state: VehicleState, reference: Reference) -> AttitudeCommand:
         """One position-loop step at ``t_s`` [s]; ``valid=False`` on non-finite output."""
         pos = state.pos_enu_m
@@ -707,44 +746,19 @@ class SmcNnPlusPosition:
             ob = self._obs
             if ob is None:
                 ob = self._obs = [px, py, pz, vx, vy, vz, 0.0, 0.0, 0.0]
+            elif dt > 0.5:
+                # a telemetry gap: start the observer again at the measurement (keep v, b)
+                # instead of integrating the large innovation into b (PX4 external on a
+                # loaded machine: a 0.77 s gap took b_z to its -3 m/s^2 bound, full thrust)
+                ob[0], ob[1], ob[2] = px, py, pz
             elif dt > 0.0:
-                l1, l3 = self._obs_l1, self._obs_l3
-                rx, ry, rz = px - ob[0], py - ob[1], pz - ob[2]
-                ob[0] += dt * (ob[3] + l1 * rx)
-                ob[1] += dt * (ob[4] + l1 * ry)
-                l1z, l2z, l3z = self._obs_z or (l1, l2, l3)
-                ob[2] += dt * (ob[5] + l1z * rz)
-                kd = self.drag_per_s  # the drag term of eq. 3.2, -C_d/m x', C_d/m learned
-                ob[3] += dt * (acx + ob[6] - kd * ob[3] + l2 * rx)
-                ob[4] += dt * (acy + ob[7] - kd * ob[4] + l2 * ry)
-                ob[5] += dt * (acz + ob[8] - kd * ob[5] + l2z * rz)
-                ta = self.thrust_adapt
-                if ta > 0.0 and l3 > 0.0:
-                    # move the lasting vertical disturbance into the thrust effectiveness
-                    # rho (a wrong hover thrust, a heavier vehicle: a scale on U1, which
-                    # then also scales the horizontal accelerations), keeping the model's
-                    # vertical acceleration unchanged by the transfer
-                    rho = self.thrust_gain
-                    fz = f * (1.0 - 2.0 * (qx * qx + qy * qy))
-                    if fz > 0.5 * self.g_m_s2:
-                        d_rho = dt * ta * ob[8] / self.g_m_s2
-                        new = min(2.0, max(0.5, rho + d_rho))
-                        ob[8] -= (new - rho) / rho * fz
-                        self.thrust_gain = new
-                gk = self.drag_gamma
-                if gk > 0.0:
-                    # gradient adaptation of k on the innovation: more deceleration than
-                    # modelled leaves the position behind the observer, r opposite to v
-                    vv = ob[3] * ob[3] + ob[4] * ob[4] + ob[5] * ob[5]
-                    k = kd - dt * gk * (rx * ob[3] + ry * ob[4] + rz * ob[5]) / (0.25 + vv)
-                    self.drag_per_s = (
-                        0.0 if k < 0.0 else (self.drag_max if k > self.drag_max else k)
-                    )
-                if l3 > 0.0:
-                    bm = self.dob_max
-                    for k, r, g3 in ((6, rx, l3), (7, ry, l3), (8, rz, l3z)):
-                        b = ob[k] + dt * g3 * r
-                        ob[k] = bm if b > bm else (-bm if b < -bm else b)
+                # sub-steps of <= 10 ms, the measurement held meanwhile: explicit Euler of
+                # the triple-pole observer is stable only for dt < 2 / omega (0.67 s at
+                # 3 rad/s) and inaccurate well before
+                n = int(dt / 0.01) + 1 if dt > 0.01 else 1
+                dt_obs = dt / n
+                for _ in range(n):
+                    self._observe(ob, px, py, pz, acx, acy, acz, dt_obs, f, qx, qy)
             vx, vy, vz = ob[3], ob[4], ob[5]
             kd = self.drag_per_s
             acx += ob[6] - kd * vx
