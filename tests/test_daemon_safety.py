@@ -292,7 +292,9 @@ def test_controller_exception_hands_over_to_loiter_and_closes_logs(tmp_path):
     assert requested(v)[-1] == "AUTO.LOITER" and v.mode == "AUTO.LOITER" and v.armed
     t_req = [t for t, m in v.mode_requests if m == "AUTO.LOITER"][0]
     after = [m for t, m in v.setpoints if t >= t_req]
-    assert after and all(level_hover(m, v.hover) for m in after)
+    # the hold's thrust is the daemon's hover thrust (MPC_THR_HOVER, learned in flight by
+    # autopilot/thrust.py and frozen once the loop stops running the controller)
+    assert after and all(level_hover(m, d.thrust.hover_thrust_norm) for m in after)
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["exit_code"] == 17 and summary["link"]["exceptions"] == 1
     assert "ZeroDivisionError" in (tmp_path / "log" / "events.txt").read_text()
@@ -359,7 +361,9 @@ def test_vehicle_clock_back_mid_flight_is_a_failsafe():
     assert requested(v)[-1] == "AUTO.LOITER" and v.mode == "AUTO.LOITER"
     t_jump = hook.done[0]
     after = [m for t, m in v.setpoints if t > t_jump + 2 * FRAME_S]
-    assert after and all(level_hover(m, v.hover) for m in after)
+    # the hold's thrust is the daemon's hover thrust (MPC_THR_HOVER, learned in flight by
+    # autopilot/thrust.py and frozen once the loop stops running the controller)
+    assert after and all(level_hover(m, d.thrust.hover_thrust_norm) for m in after)
     assert v.alt_at_jump > 1.0 and v.alt_m >= v.alt_at_jump - 0.05  # no sinking
 
 

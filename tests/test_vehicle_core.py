@@ -338,8 +338,13 @@ def test_mission_upload_download_and_mission_mode():
     gcs.send(gcs.mav.mission_ack_encode(1, 1, 0, 0))
     assert gcs.command(SET_MODE, 1, 4, 4).result == md.ACCEPTED
     assert vp.navigator.mission and len(vp.navigator.mission) == 3
+    # a FENCE upload is a transfer of its own, as on PX4: the vehicle asks for item 0
+    # of that type, and the stored mission is untouched
     fence = gcs.send(gcs.mav.mission_count_encode(1, 1, 2, M.MAV_MISSION_TYPE_FENCE))
-    assert fence[-1].type == M.MAV_MISSION_UNSUPPORTED
+    req = fence[-1]
+    assert req.get_type() == "MISSION_REQUEST_INT"
+    assert (req.seq, req.mission_type) == (0, M.MAV_MISSION_TYPE_FENCE)
+    assert len(vp.mission.items) == 3
 
 
 # ------------------------------------------------------------------ bad input
