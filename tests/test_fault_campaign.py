@@ -286,8 +286,8 @@ def machine_stalled(f: Flight) -> bool:
     events = f.log_dir / "events.txt"
     if not events.exists():
         return False
-    gap = step_window_gap_s(f)
-    return "telemetry stale" in events.read_text() or not gap <= STALL_GAP_S
+    gap = step_window_gap_s(f)  # nan: no mission flown, nothing to measure
+    return "telemetry stale" in events.read_text() or gap > STALL_GAP_S
 
 
 def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
