@@ -102,8 +102,8 @@ class DaemonConfig:
     status_interval_s : float
         Live status line period [s].
     latency_limit_s : float | None
-        Loop-latency limit [s] on the vehicle clock; None = half the position loop's
-        delay margin (:func:`autopilot.supervisor.default_latency_limit_s`); inf = off.
+        Loop-latency limit [s] on the vehicle clock; None = three quarters of the position
+        loop's delay margin (:func:`autopilot.supervisor.default_latency_limit_s`); inf = off.
     timesync_interval_s : float
         Period [s] of the TIMESYNC latency probes.
     implausible_abort_s : float
@@ -192,7 +192,7 @@ def offboard_quad_config(quad: QuadConfig, attitude_reference: str = "filtered")
 
 
 def latency_limit_for(quad: QuadConfig) -> float:
-    """Default loop-latency limit [s]: half the smallest delay margin of the Table 4.2
+    """Default loop-latency limit [s]: 3/4 of the smallest delay margin of the Table 4.2
     position axes (eq. 3.3 / 3.13 in their linear region; docs/daemon.md)."""
     g = quad.smc
     return default_latency_limit_s([(a.alpha, a.beta) for a in (g.x, g.y, g.z)])

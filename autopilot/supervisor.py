@@ -207,11 +207,14 @@ def delay_margin_s(alpha: float, beta: float) -> float:
     return pm / wc
 
 
-def default_latency_limit_s(axis_gains: list[tuple[float, float]], factor: float = 0.5) -> float:
-    """Half the smallest delay margin over the position axes (see :func:`delay_margin_s`).
+def default_latency_limit_s(axis_gains: list[tuple[float, float]], factor: float = 0.75) -> float:
+    """Three quarters of the smallest delay margin over the position axes
+    (:func:`delay_margin_s`).
 
-    The other half is left for what the guard cannot see: PX4's attitude and thrust
-    response, the motors' time constant and the telemetry sample-and-hold.
+    The last quarter is left for what the guard cannot see (PX4's attitude and thrust
+    response, the motors' time constant, the telemetry sample-and-hold). At the limit the
+    Table 4.2 z loop keeps about 22 deg of its 85.8 deg phase margin: a loop that slow
+    rings but stays stable; anything slower is handed back (docs/daemon.md).
     """
     return factor * min(delay_margin_s(a, b) for a, b in axis_gains)
 
@@ -297,7 +300,7 @@ class SupervisorConfig:
     land_below_m: float = 0.5
     send_fail_abort_s: float = 0.3
     implausible_abort_s: float = 0.5
-    latency_limit_s: float = 0.046
+    latency_limit_s: float = 0.0695
     latency_window: int = 5
     max_invalid_s: float = 0.5
     fence_radius_m: float = 50.0

@@ -502,11 +502,11 @@ def test_foreign_setpoint_through_the_vehicle_is_still_a_conflict():
 # ============================================================================ failure 6
 def test_latency_guard_hands_over_when_the_downlink_is_delayed():
     """Failure 6: 200 ms downlink delay from 1.2 m: the TIMESYNC loop latency (vehicle
-    clock) exceeds the 46 ms limit for a whole window: LOITER, exit 15."""
+    clock) exceeds the 69.5 ms limit for a whole window: LOITER, exit 15."""
     hook = when_flying(1.2, lambda v: setattr(v, "delay_s", 0.2))
     res, v, d = fly(vehicle_setup=lambda v: setattr(v, "on_frame", hook))
     assert res.code == ExitCode.LATENCY, res.message
-    assert "loop latency" in res.message and "limit 46 ms" in res.message
+    assert "loop latency" in res.message and "limit 70 ms" in res.message
     g = res.summary["latency_guard"]
     assert g["max_ms"] >= 200.0
     t_req = [t for t, m in v.mode_requests if m == "AUTO.LOITER"][0]
@@ -520,11 +520,11 @@ def test_latency_guard_before_arming_refuses_to_fly():
 
 
 def test_latency_limit_derivation():
-    """Half the smallest delay margin of the Table 4.2 position axes (z: 92.7 ms)."""
+    """3/4 of the smallest delay margin of the Table 4.2 position axes (z: 92.7 ms)."""
     from autopilot.supervisor import delay_margin_s
 
     assert delay_margin_s(1.3, 14.8) == pytest.approx(0.0927, abs=5e-4)
-    assert latency_limit_for(QUAD) == pytest.approx(0.5 * delay_margin_s(1.3, 14.8))
+    assert latency_limit_for(QUAD) == pytest.approx(0.75 * delay_margin_s(1.3, 14.8))
 
 
 def test_no_timesync_answer_is_reported_not_guessed():

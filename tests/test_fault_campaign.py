@@ -197,6 +197,11 @@ def fly_through_proxy(
     return flight
 
 
+def _down(**kw) -> ProxyFaults:
+    """Faults on the telemetry direction only: a one-way delay/jitter as the issue names it."""
+    return ProxyFaults(down=LinkFaults(**kw))
+
+
 def _both(**kw) -> ProxyFaults:
     f = LinkFaults(**kw)
     return ProxyFaults(up=f, down=f)
@@ -205,9 +210,9 @@ def _both(**kw) -> ProxyFaults:
 CASES = {
     "loss10": _both(loss=0.10),
     "loss30": _both(loss=0.30),
-    "delay50": _both(delay_s=0.050),
+    "delay50": _down(delay_s=0.050),
     "delay200": _both(delay_s=0.200),
-    "jitter40": _both(jitter_s=0.040),
+    "jitter40": _down(jitter_s=0.040),
     "dup30": _both(duplicate=0.30),
     "reorder30": _both(reorder=0.30, reorder_hold_s=0.020),
     "garbage50": _both(garbage_per_s=50.0),

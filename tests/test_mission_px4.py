@@ -63,7 +63,9 @@ class Gcs:
 
 @pytest.fixture(scope="module")
 def px4_link(px4_sih):
-    relay = UdpRelay(("127.0.0.1", px4_sih.ports["offboard_listen"]))
+    # PX4 answers only the first socket that sends to a port; the harness's hub is that
+    # socket, so the relay talks to the hub (px4_sih.offboard_url), never to PX4's port
+    relay = UdpRelay(("127.0.0.1", int(px4_sih.offboard_url.rsplit(":", 1)[1])))
     _SYSID["id"] = px4_sih.sysid
     gcs = Gcs(px4_sih)
     try:

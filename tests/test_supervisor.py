@@ -129,7 +129,9 @@ def test_delay_margin_matches_the_closed_form_and_simulation():
     p, k = 1.3 + 14.8, 1.3 * 14.8
     wc = math.sqrt(0.5 * (p * p + math.sqrt(p**4 + 4 * k * k)))
     assert abs(complex(k, p * wc) / (-(wc**2))) == pytest.approx(1.0)
-    assert default_latency_limit_s([(0.2, 2.2), (0.22, 2.2), (1.3, 14.8)]) == pytest.approx(tau / 2)
+    assert default_latency_limit_s([(0.2, 2.2), (0.22, 2.2), (1.3, 14.8)]) == pytest.approx(
+        0.75 * tau
+    )
     for bad in ((0, 1), (1, NAN), (-1, 2), (INF, 1)):
         with pytest.raises(ValueError):
             delay_margin_s(*bad)
@@ -153,7 +155,7 @@ def test_delay_margin_is_the_instability_point_of_the_delayed_loop():
 
     assert peak_late(0.9 * tau_d) < peak_late(1.1 * tau_d)
     assert peak_late(1.1 * tau_d) > 1.0  # growing oscillation
-    assert peak_late(0.5 * tau_d) < 1e-2  # the guard's limit: well damped
+    assert peak_late(0.75 * tau_d) < 1e-2  # the guard's limit: still decaying
 
 
 # ============================================================================ link identity

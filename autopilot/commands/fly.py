@@ -151,8 +151,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=_number(0.0, 1e6, "loop latency limit in ms", lo_open=True, allow_inf=True),
         default=None,
         metavar="MS",
-        help="loop-latency limit on the vehicle clock [ms] (default: half the position "
-        "loop's delay margin, 46 ms for Table 4.2); 'inf' disables the guard",
+        help="loop-latency limit on the vehicle clock [ms] (default: 3/4 of the position "
+        "loop's delay margin, 69.5 ms for Table 4.2); 'inf' disables the guard",
     )
     p.set_defaults(func=main)
 
