@@ -49,6 +49,9 @@ def test_px4_daemon_flies_the_step_mission_on_sih(px4_sih_fast, tmp_path):
             assert line in out, (line, out[-3000:])
         summary = json.loads((tmp_path / "log" / "summary.json").read_text())
         assert summary["exit_code"] == 0 and summary["status"] == "ok"
+        # PX4 heartbeats at 1 Hz: the daemon may have read the disarm (and exited) before
+        # this monitor's next heartbeat; wait for it on PX4's clock before reading the log
+        mon.wait(lambda m: m.armed is False, 5.0, what="disarmed heartbeat")
         modes = [mode_name(h[1]) for h in mon.heartbeats]
         armed = [bool(h[2] & 128) for h in mon.heartbeats]
         assert "OFFBOARD" in modes and "AUTO.LAND" in modes
