@@ -66,6 +66,7 @@ def test_takeoff_to_param7_then_land_speeds(off):
     assert takeoff(off, home_amsl(off) + 13.0) == 0
     wait_takeoff_done(off)
     assert 13.0 - 1.3 <= rel_alt(off) <= 13.0 + 0.2, rel_alt(off)  # PX4 SIH: 11.9-12.3 m
+    h0 = rel_alt(off)
     assert off.result(M.MAV_CMD_NAV_LAND) == 0
     samples: list[tuple[float, float]] = []
 
@@ -75,7 +76,7 @@ def test_takeoff_to_param7_then_land_speeds(off):
         return not off.armed()
 
     assert off.wait_until(record, 45.0), "not disarmed after landing"
-    high = [vz for h, vz in samples if 10.5 < h < 12.0]
+    high = [vz for h, vz in samples if 10.5 < h < h0 - 0.8]  # after the initial ramp
     low = [vz for h, vz in samples if 1.5 < h < 3.5]  # above the crawl zone (ALT3 1 m)
     assert high and low
     assert abs(sum(high) / len(high) - 1.5) < 0.25, high
