@@ -27,7 +27,9 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(config, items):
     # Every test using a PX4 fixture is a px4 test, so CI can insist that none was skipped.
     for item in items:
-        if any(name.startswith("px4_") for name in getattr(item, "fixturenames", ())):
+        cs = getattr(item, "callspec", None)
+        on_px4 = cs is not None and cs.params.get("vehicle") == "px4"  # conformance backend
+        if on_px4 or any(name.startswith("px4_") for name in getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.px4)
 
 

@@ -10,7 +10,6 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from tests.conformance.client import Client
-from tests.conformance.conftest import differs
 
 pytestmark = [pytest.mark.conformance, pytest.mark.timeout(300)]
 
@@ -127,10 +126,8 @@ def test_mission_upload_download_clear(off):
 @pytest.mark.parametrize(
     "frame",
     [
-        pytest.param(M.MAV_FRAME_GLOBAL,
-                     marks=differs(virtual="frame 0 rejected (UNSUPPORTED_FRAME)")),
-        pytest.param(M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                     marks=differs(virtual="frame 3 rejected (UNSUPPORTED_FRAME)")),
+        M.MAV_FRAME_GLOBAL,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
         M.MAV_FRAME_GLOBAL_INT,
         M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     ],
@@ -173,7 +170,6 @@ def _fence(c: Client):
     ]  # fmt: skip
 
 
-@differs(virtual="no fence: MISSION_ACK UNSUPPORTED")
 def test_fence_upload_download_clear(off):
     items = _fence(off)
     assert upload(off, items, FENCE) == ACCEPTED
@@ -182,7 +178,6 @@ def test_fence_upload_download_clear(off):
     assert clear(off, FENCE) == ACCEPTED
 
 
-@differs(virtual="no rally points: MISSION_ACK UNSUPPORTED")
 def test_rally_upload_download_clear(off):
     lat, lon, _ = _home(off)
     items = [_item(off, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_RALLY_POINT,
