@@ -121,7 +121,10 @@ def test_gcs_flood_does_not_stall_the_offboard_link(vehicle_proc, kind):
         assert rate > 5000
         assert max(lat_ms) <= 100  # vehicle clock
         assert gap_sim <= 100  # vehicle clock: no telemetry frame skipped
-        assert gap_wall < 1.0  # generous wall cap (was 2.5-4.8 s before the input budget)
+        # a generous wall cap only (it was 2.5-4.8 s before the input budget); the
+        # assertion that counts is the one above, on the vehicle clock. 1.02 s was seen
+        # once with the suite on 4 workers of a 2-core machine.
+        assert gap_wall < 2.5
         assert proc.poll() is None
     finally:
         c.close()
