@@ -956,6 +956,15 @@ class Daemon:
             pass
 
     def _status(self, now: float) -> None:
+        if self.sm.phase is O.Phase.CONNECT and self._run_start_mono is not None:
+            if now - self.last_status_mono >= 5.0:  # a progress line while nothing answers
+                if self.last_status_mono > self._run_start_mono:
+                    self._say(
+                        f"still waiting for vehicle {self.cfg.sysid} on {self.cfg.url} "
+                        f"({now - self._run_start_mono:.0f} s)"
+                    )
+                self.last_status_mono = now
+            return
         if (
             now - self.last_status_mono < self.cfg.status_interval_s
             or self.sm.phase is not O.Phase.MISSION

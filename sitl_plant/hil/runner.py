@@ -280,7 +280,9 @@ class HilPlant:
             self._service(t.recv(0.1))
             self._pace_wall0 = None
             if not t.ready:
+                self._say_still_waiting(t)
                 return False
+        self._waiting_since = None
         # a new TCP client: it boots afresh, its clock starting at one sensor period
         self._peer_generation = getattr(t, "generation", 0)
         self._clients += 1
@@ -293,6 +295,23 @@ class HilPlant:
         )
         self._enter_boot()
         return not stop.is_set()
+
+    def _say_still_waiting(self, t: object, every_s: float = 5.0) -> None:
+        """A log line every ``every_s`` of wall time while no autopilot is connected."""
+        now = time.monotonic()
+        first = getattr(self, "_waiting_since", None)
+        if first is None:
+            self._waiting_since = self._waiting_said = now
+            return
+        if now - self._waiting_said >= every_s:
+            self._waiting_said = now
+            srv = getattr(t, "_srv", None)
+            if srv is not None:
+                host, port = srv.getsockname()[:2]
+                where = f"TCP {host}:{port}"
+            else:
+                where = type(t).__name__
+            self._log.info("still waiting for an autopilot on %s (%.0f s)", where, now - first)
 
     def _new_peer(self) -> bool:
         return getattr(self.transport, "generation", 0) != self._peer_generation
