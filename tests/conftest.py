@@ -31,6 +31,15 @@ def pytest_collection_modifyitems(config, items):
         on_px4 = cs is not None and cs.params.get("vehicle") == "px4"  # conformance backend
         if on_px4 or any(name.startswith("px4_") for name in getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.px4)
+        # xdist (--dist loadgroup): a module's tests stay together on one worker (its
+        # fixtures are shared), and the real-PX4 tests run in two groups, so that at most
+        # two PX4 instances boot and fly at once on CI's 2 cores
+        if on_px4 or item.get_closest_marker("px4") is not None:
+            conf = "conformance" in item.nodeid or "mission_px4" in item.nodeid
+            group = "px4-a" if conf or "plot_ulog" in item.nodeid else "px4-b"
+        else:
+            group = item.nodeid.split("::", 1)[0]
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 _PX4_SKIPPED: list[str] = []

@@ -20,7 +20,9 @@ def fly_command(mission: Path, url: str, sysid: int, log_dir: Path, *extra: str)
     """``autopilot fly MISSION --connect URL --sysid N --log DIR`` as an argv."""
     return [
         sys.executable, "-m", "autopilot.cli", "fly", str(mission), "--connect", url,
-        "--sysid", str(sysid), "--log", str(log_dir), *extra,
+        "--sysid", str(sysid), "--log", str(log_dir),
+        # a generous wall cap for the first heartbeat: PX4 and the hub share a loaded machine
+        "--heartbeat-timeout", "60", *extra,
     ]  # fmt: skip
 
 
