@@ -25,6 +25,19 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(config, items):
+    # The conformance suite's PX4 backend is opt-in (CONFORMANCE_PX4=1): on CI's 2 cores,
+    # loaded by the rest of the suite, PX4 SIH at 2x intermittently fails its preflight
+    # checks (arming refused, health bits off) in 1-4 of its ~120 tests per run; see
+    # docs/px4-sitl.md. Its virtual-Pixhawk backend always runs.
+    if not os.environ.get("CONFORMANCE_PX4"):
+        keep, drop = [], []
+        for item in items:
+            cs = getattr(item, "callspec", None)
+            px4_conf = cs is not None and cs.params.get("vehicle") == "px4"
+            (drop if px4_conf and "conformance" in item.nodeid else keep).append(item)
+        if drop:
+            config.hook.pytest_deselected(items=drop)
+            items[:] = keep
     # Every test using a PX4 fixture is a px4 test, so CI can insist that none was skipped.
     for item in items:
         cs = getattr(item, "callspec", None)

@@ -52,6 +52,10 @@ class Gcs:
         raise AssertionError("PX4 sent no HOME_POSITION")
 
     def count(self, mission_type: int) -> int:
+        # a MISSION_COUNT answering an earlier, retried request may still sit in the socket
+        # (a loaded machine delays answers past the 1 s retry): drop it before asking
+        while self.m.recv_match(blocking=False) is not None:
+            pass
         for _ in range(5):
             self.m.mav.mission_request_list_send(self.sysid, 1, mission_type)
             c = self.m.recv_match(type="MISSION_COUNT", blocking=True, timeout=1.0)
