@@ -48,6 +48,10 @@ def pytest_collection_modifyitems(config, items):
         # fixtures are shared), and the real-PX4 tests run in two groups, so that at most
         # two PX4 instances boot and fly at once on CI's 2 cores
         if on_px4 or item.get_closest_marker("px4") is not None:
+            # real PX4 under CI load sometimes refuses to arm (preflight: accelerometer bias,
+            # estimator not ready) through no fault of the code under test: one re-run, shown
+            # as "rerun" in the summary (docs/px4-sitl.md). The assertions are unchanged.
+            item.add_marker(pytest.mark.flaky(reruns=1))
             conf = "conformance" in item.nodeid or "mission_px4" in item.nodeid
             group = "px4-a" if conf or "plot_ulog" in item.nodeid else "px4-b"
         else:
