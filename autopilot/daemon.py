@@ -1125,6 +1125,8 @@ class Daemon:
                 "latency_p50_ms": ms(ch.quantile(0.5)),
                 "latency_p99_ms": ms(ch.quantile(0.99)),
                 "frame_synced": self.trigger.synced,
+                "frames_synced": self.trigger.frames_synced,
+                "frames_late": self.trigger.frames_late,
                 "locked_peer": (
                     list(self.ident.address) if isinstance(self.ident.address, tuple) else None
                 ),

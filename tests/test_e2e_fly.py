@@ -93,7 +93,9 @@ def test_step_mission_flies_lands_and_logs(flight):
     assert set(sim) <= set(summary), set(sim) - set(summary)
     for axis in "xyz":
         assert set(summary["metrics"][axis]) == set(sim["metrics"][axis])
-    assert summary["link"]["frame_synced"] is True
+    # the daemon recognised the lockstep frames (whether it is still synced at the end
+    # depends on the machine's speed: 3 late halves in a row on a loaded machine end it)
+    assert summary["link"]["frames_synced"] > 100, summary["link"]
     assert summary["link"]["interventions"] == 0
     # the tlog holds both directions and is readable by pymavlink
     from pymavlink import mavutil

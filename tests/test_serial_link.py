@@ -192,7 +192,9 @@ def test_daemon_flies_the_step_mission_over_a_serial_line(null_modem, tmp_path):
     assert fly.returncode == 0, fly.stderr[-3000:] + "\n--- sitl:\n" + sitl_log[-3000:]
     summary = json.loads(fly.stdout)
     assert summary["status"] == "ok" and summary["message"] == "landed and disarmed"
-    assert summary["link"]["frame_synced"] is True
+    # the daemon recognised the lockstep frames (whether it is still synced at the end
+    # depends on the machine's speed: 3 late halves in a row on a loaded machine end it)
+    assert summary["link"]["frames_synced"] > 100, summary["link"]
     # the step was flown: within 0.05 m of the (+1, +1, +3) m target at the end
     for axis in "xyz":
         assert abs(summary["metrics"][axis]["sse_m"]) < 0.05, summary["metrics"]

@@ -221,6 +221,9 @@ class FrameTrigger:
     separate messages; one ODOMETRY is complete by itself and proves nothing) it is
     ``synced`` and acts on each complete frame (waiting at most ``grace_s`` for the
     second half); otherwise it acts on each new attitude sample.
+
+    ``frames_synced`` counts the complete lockstep frames acted on, ``frames_late`` the
+    frames acted on without their late second half (machine-speed dependent).
     """
 
     def __init__(self, grace_s: float = 0.004, desync_after: int = 3):
@@ -228,6 +231,8 @@ class FrameTrigger:
         self.desync_after = desync_after
         self._late = 0
         self.synced = False
+        self.frames_synced = 0
+        self.frames_late = 0
         self.last_acted_t = -math.inf
         self._pending_since: float | None = None
 
@@ -246,6 +251,7 @@ class FrameTrigger:
         if tp == ta:
             if tp != tel.odom_t_s:  # separate messages sharing one time: a lockstep frame
                 self.synced = True
+                self.frames_synced += 1
             return self._act(newest)
         if self.synced:
             if self._pending_since is None:
@@ -255,6 +261,7 @@ class FrameTrigger:
                 # in a row mean the stream is not frame-synchronous after all (one late
                 # datagram on a loaded machine does not)
                 self._late += 1
+                self.frames_late += 1
                 if self._late >= self.desync_after:
                     self.synced = False
                 return self._act(newest, late=True)
