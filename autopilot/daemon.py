@@ -325,6 +325,7 @@ class Daemon:
         self.timesync_bad = 0
         self._timesync_pending: dict[int, float] = {}
         self._new_latency: float | None = None
+        self._new_estimator: tuple[float, int] | None = None
         self._output_valid: bool | None = None
         self._send_fail_since: float | None = None
         self.send_failures = 0
@@ -475,6 +476,13 @@ class Daemon:
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         verdict = self.ident.classify(getattr(msg, "_src_addr", None), src, comp)
         if verdict is LinkVerdict.FOREIGN:
+            if (
+                src == self.ident.sysid
+                and comp == self.ident.compid
+                and msg.get_type() == "HEARTBEAT"
+                and not self._in_flight()
+            ):
+                self._second_claimant(now, getattr(msg, "_src_addr", None))
             return False  # another address after the lock: never heard, never answered
         rec = C.decode_checked(msg)
         if rec is None:
@@ -550,6 +558,34 @@ class Daemon:
             self._on_estimator_status(rec)
         return False
 
+    def _in_flight(self) -> bool:
+        """Armed, or past the arming (the hand-over phases count as flying)."""
+        return self.sm.armed or self.sm.phase in (
+            O.Phase.MISSION, O.Phase.LANDING, O.Phase.ABORTING, O.Phase.DONE,
+        )  # fmt: skip
+
+    def _second_claimant(self, now: float, addr: Any) -> None:
+        """Before the flight, a second address sends heartbeats as our vehicle: which one
+        is real cannot be known (the first to speak won the lock), so do not fly."""
+        if self.conflict is not None:
+            return
+        self.conflict = f"second address {addr} claims system {self.ident.sysid}"
+
+        def where(a: Any) -> str:
+            return f"{a[0]}:{a[1]}" if isinstance(a, tuple) and len(a) >= 2 else str(a)
+
+        reason = (
+            f"two addresses claim to be system {self.ident.sysid} component "
+            f"{self.ident.compid} ({where(self.ident.address)}, locked first, and "
+            f"{where(addr)}): a spoofer or a second vehicle; refusing to fly"
+        )
+        self._event(reason)
+        self._do(
+            self.sm.handle(
+                O.Abort(now, reason, "AUTO.LOITER", O.ExitCode.WRONG_VEHICLE, O.Stream.OFF)
+            )
+        )
+
     def _lock_link(self, addr: Any, hb: C.Heartbeat) -> None:
         """The vehicle is identified: from now on only its address and ids are heard."""
         self.ident.lock(addr, hb.sysid, hb.compid)
@@ -602,6 +638,7 @@ class Daemon:
         self._tx(self.codec.timesync_request(ts1))
 
     def _on_estimator_status(self, es: C.EstimatorStatus) -> None:
+        self._new_estimator = (es.t_s, es.flags)  # the supervisor judges it (in flight)
         prev, self.estimator_flags = self.estimator_flags, es.flags
         if prev is None or prev == es.flags:
             return
@@ -799,6 +836,11 @@ class Daemon:
             self._handle_signal(now)
         if self.conflict is not None:
             return
+        if self.ident.locked and not self._in_flight():
+            for addr, ids in getattr(self.link, "foreign_heartbeats", {}).items():
+                if ids == (self.ident.sysid, self.ident.compid):
+                    self._second_claimant(now, addr)
+                    return
         phase = self.sm.phase
         if phase in (O.Phase.LANDING, O.Phase.ABORTING) and self.tel.age_s(now) > self.link_dead_s:
             self._do(self.sm.handle(O.LinkDead(now, self.tel.age_s(now))))
@@ -815,11 +857,13 @@ class Daemon:
             clock_fault=self.tel.clock_fault,
             send_failing_since_s=self._send_fail_since,
             latency_s=self._new_latency,
+            estimator=self._new_estimator,
             output_valid=self._output_valid,
             pos_rel_enu_m=self._last_rel[0] if in_mission else None,
             ref_rel_enu_m=self._last_rel[1] if in_mission else None,
         )
         self._new_latency = None
+        self._new_estimator = None
         self._apply(self.sup.update(now, ob), now)
 
     def _apply(self, d: Decision, now: float) -> None:

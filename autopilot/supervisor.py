@@ -11,7 +11,9 @@ hand the vehicle back (LOITER / LAND) with an exit code. The checks, in priority
    older than ``stale_hold_s`` -> hold level at hover thrust;
 3. vehicle clock: a time going back (or leaping forward) in flight -> FLIGHT_ABORTED;
 4. implausible telemetry: samples rejected by the plausibility limits (no number of
-   repetitions makes them plausible) for longer than ``implausible_abort_s``;
+   repetitions makes them plausible) for longer than ``implausible_abort_s``; and the
+   vehicle's own estimator (ESTIMATOR_STATUS) no longer vouching for the attitude,
+   velocity or position the controller flies on -> ESTIMATOR_FAULT, AUTO.LAND;
 5. latency: loop latency measured on the vehicle clock (TIMESYNC) above
    ``latency_limit_s`` for a whole window -> LATENCY;
 6. invalid controller output for longer than ``max_invalid_s`` -> CONTROLLER_FAULT;
@@ -265,6 +267,18 @@ class LinkIdentity:
 
 
 # =========================================================================== supervisor
+#: ESTIMATOR_STATUS_FLAGS bits and names (MAVLink common.xml)
+ESTIMATOR_FLAG_NAMES = (
+    (1, "attitude"),
+    (2, "horizontal velocity"),
+    (4, "vertical velocity"),
+    (8, "relative horizontal position"),
+    (16, "absolute horizontal position"),
+    (32, "absolute vertical position"),
+    (64, "relative vertical position"),
+)
+
+
 @dataclass(frozen=True, slots=True)
 class SupervisorConfig:
     """Thresholds of the supervisor (seconds, metres).
@@ -292,6 +306,13 @@ class SupervisorConfig:
     tracking_error_m, tracking_time_s, tracking_progress_m : float
         NOT_FOLLOWING when |reference - position| stays above ``tracking_error_m`` for
         ``tracking_time_s`` of vehicle time without shrinking by ``tracking_progress_m``.
+    estimator_needed_flags : int
+        ESTIMATOR_STATUS flags that must all be set in flight (0 disables the check);
+        default attitude, horizontal / vertical velocity, relative horizontal and
+        absolute vertical position (what the position loop flies on).
+    estimator_bad_reports : int
+        Consecutive ESTIMATOR_STATUS reports lacking a needed flag before the hand-over
+        (PX4 sends 1 per second on the offboard link).
     """
 
     stale_hold_s: float = 0.3
@@ -309,6 +330,8 @@ class SupervisorConfig:
     tracking_error_m: float = 1.0
     tracking_time_s: float = 3.0
     tracking_progress_m: float = 0.3
+    estimator_needed_flags: int = 1 | 2 | 4 | 8 | 32
+    estimator_bad_reports: int = 1
 
     def __post_init__(self) -> None:
         if self.link_loss_mode not in ("AUTO.LOITER", "AUTO.LAND"):
@@ -319,6 +342,8 @@ class SupervisorConfig:
             raise ValueError("latency_limit_s must be > 0 (inf disables the guard)")
         if self.latency_window < 1:
             raise ValueError("latency_window must be >= 1")
+        if self.estimator_bad_reports < 1 or not 0 <= self.estimator_needed_flags < 2**16:
+            raise ValueError("estimator_bad_reports must be >= 1, flags a 16-bit mask")
         for name in (
             "land_below_m",
             "send_fail_abort_s",
@@ -366,6 +391,8 @@ class Observation:
         Validity of a controller output computed this iteration (None: none computed).
     pos_rel_enu_m, ref_rel_enu_m : Vec3 | None
         Position and reference relative to the origin [m] ENU, in the mission.
+    estimator : tuple[float, int] | None
+        A new ESTIMATOR_STATUS this iteration: (vehicle time [s], flags), else None.
     """
 
     phase: Phase
@@ -381,6 +408,7 @@ class Observation:
     output_valid: bool | None = None
     pos_rel_enu_m: Vec3 | None = None
     ref_rel_enu_m: Vec3 | None = None
+    estimator: tuple[float, int] | None = None
 
 
 class Verdict(enum.Enum):
@@ -425,6 +453,7 @@ class Supervisor:
     latency_tripped: float | None = None
     track_anchor: tuple[float, float] | None = None  # (vehicle t, error) of the window start
     max_track_error_m: float = 0.0
+    estimator_bad: int = 0  # consecutive in-flight reports lacking a needed flag
     aborted: bool = False
 
     def safe_mode(self, preferred: str, altitude_m: float) -> str:
@@ -488,6 +517,9 @@ class Supervisor:
                 ExitCode.TELEMETRY_IMPLAUSIBLE,
                 "AUTO.LOITER",
             )
+        d = self._estimator(ob, in_flight)
+        if d is not None:
+            return abort(d, ExitCode.ESTIMATOR_FAULT, "AUTO.LAND")
         # 5. latency
         d = self._latency(ob)
         if d is not None:
@@ -520,6 +552,31 @@ class Supervisor:
         return Decision(Verdict.HOLD) if self.holding else Decision()
 
     # ------------------------------------------------------------------ checks
+    def _estimator(self, ob: Observation, in_flight: bool) -> str | None:
+        """The vehicle's estimator lost what we fly on (ESTIMATOR_STATUS), in flight.
+
+        Position-based holds (LOITER) need the very estimate that was lost, so the
+        hand-over is AUTO.LAND (PX4 then lands on what it still has)."""
+        need = self.cfg.estimator_needed_flags
+        if ob.estimator is None or not need:
+            return None
+        if not in_flight:
+            self.estimator_bad = 0
+            return None
+        t, flags = ob.estimator
+        missing = need & ~flags
+        if not missing:
+            self.estimator_bad = 0
+            return None
+        self.estimator_bad += 1
+        if self.estimator_bad < self.cfg.estimator_bad_reports:
+            return None
+        names = [n for bit, n in ESTIMATOR_FLAG_NAMES if missing & bit]
+        return (
+            f"vehicle estimator lost {', '.join(names)} (ESTIMATOR_STATUS flags 0x{flags:x} "
+            f"at vehicle t={t:.2f} s)"
+        )
+
     def _latency(self, ob: Observation) -> str | None:
         c = self.cfg
         if ob.latency_s is None or not math.isfinite(c.latency_limit_s):

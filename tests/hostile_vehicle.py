@@ -16,7 +16,12 @@ end). Attacks (``attack=``):
   heartbeat from our own address with system id 7;
 * ``spoof_mode_component``: our address, our system id, component 2, claiming POSCTL;
 * ``flood_foreign``: ``flood_per_s`` valid messages per second from another address;
-* ``flood_own``: ``flood_per_s`` valid, irrelevant messages (SYS_STATUS) from our address.
+* ``flood_own``: ``flood_per_s`` valid, irrelevant messages (SYS_STATUS) from our address;
+* ``estimator_lost``: ESTIMATOR_STATUS (sent at 1 Hz of vehicle time, flags 831 as PX4
+  v1.14.3 sends them with GPS fused) reports the attitude only (flags 1): the position
+  and velocity estimate is gone;
+* ``prelock_spoof``: from the start (before any flight), HEARTBEATs with our system and
+  component id from *another address* at 10 Hz: two addresses claim to be the vehicle.
 
 Lockstep (the default) keeps a loaded machine from mattering: once the daemon answers
 telemetry, while disarmed or in OFFBOARD, the vehicle waits (bounded: 0.5 s of wall
@@ -54,6 +59,8 @@ ATTACKS = (
     "spoof_mode_component",
     "flood_foreign",
     "flood_own",
+    "estimator_lost",
+    "prelock_spoof",
 )
 _POS_VALUE = {"pos_nan": math.nan, "pos_inf": math.inf, "pos_1e30": 1e30}
 POSCTL = (3 << 16) | (0 << 24)
@@ -91,6 +98,7 @@ class HostileVehicle(FakeVehicle):
         self._other_mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
         self._comp2_mav = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=2)
         self._next_foreign_t = 0.0
+        self._next_estimator_t = 0.0
         self._flood_wall = None
 
     # ------------------------------------------------------------------ state
@@ -164,6 +172,18 @@ class HostileVehicle(FakeVehicle):
         self._send(lpn)
         self._send(att)
         self._awaiting_ms = ms
+        if self.t >= self._next_estimator_t:
+            self._next_estimator_t = self.t + 1.0
+            flags = 1 if self.attacking and self.attack == "estimator_lost" else 831
+            self._send(
+                mavlink2.MAVLink_estimator_status_message(
+                    ms * 1000, flags, 0, 0, 0, 0, 0, 0, 0.5, 0.5
+                )
+            )
+        if self.attack == "prelock_spoof" and self.t >= self._next_foreign_t:
+            self._next_foreign_t = self.t + 0.1
+            hb = mavlink2.MAVLink_heartbeat_message(2, 12, 1 | 8, 4 << 16 | 3 << 24, 3, 3)
+            self._sendto(self._foreign_mav, hb, self.stranger)
         if self.attacking:
             self._attack_extras()
         self._drain_stranger()

@@ -203,3 +203,18 @@ def test_transport_answers_one_peer_and_drops_strangers_after_the_lock():
         t.close()
         vehicle.close()
         stranger.close()
+
+
+def test_heartbeat_ids_reads_mavlink1_and_2_headers_only():
+    from pymavlink.dialects.v10 import common as v1
+    from pymavlink.dialects.v20 import common as v2
+
+    from autopilot.link.transport import heartbeat_ids
+
+    hb2 = v2.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(v2.MAVLink(None, 7, 1))
+    hb1 = v1.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(v1.MAVLink(None, 9, 2))
+    att = v2.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0).pack(v2.MAVLink(None, 7, 1))
+    assert heartbeat_ids(hb2) == (7, 1)
+    assert heartbeat_ids(hb1) == (9, 2)
+    assert heartbeat_ids(att) is None
+    assert heartbeat_ids(b"") is None and heartbeat_ids(b"\xfd\x09") is None

@@ -38,9 +38,12 @@ would be half a second of wall time, so the vehicle's COM_OF_LOSS_T is scaled by
 A free-running vehicle is not load-proof: a daemon or proxy descheduled for h s of wall
 time leaves it on its last setpoint for 2h s of its time. The metrics flights (clean, loss)
 therefore detect that (:func:`machine_stalled`: a setpoint gap above 0.15 s of vehicle
-time around the step at the proxy, which sees them before any fault, or "telemetry
-stale" in the daemon's events) and are flown again, three attempts in all; if the
-machine stalls every one, the test fails and says so. The other cases assert completion
+time around the step at the proxy, which sees them before any fault; more than 2 % of
+the daemon's answers later than 30 ms of vehicle time after the frame they answer; or
+"telemetry stale" in the daemon's events) and are flown again, at 1x and then at 0.5x
+(a busy machine gives the daemon more wall time per vehicle second: it slows the test
+down instead of failing it); if the machine disturbs all three, the test fails and says
+so. The other cases assert completion
 or the hand-over, not metrics. The largest setpoint gap is printed for every case
 (`pytest -s`).
 """
@@ -122,6 +125,7 @@ def fly_through_proxy(
     seed: int = 1,
     onset_alt_m: float | None = None,
     fly_args: tuple[str, ...] = (),
+    speed: float = SPEED,
 ) -> Flight:
     """Start the vehicle, the proxy and `autopilot fly`; return what happened.
 
@@ -158,10 +162,10 @@ def fly_through_proxy(
 
     proxy.listeners.append(listen)
     proxy.start()
-    sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=SPEED)
+    sitl_cmd = sitl_command(p_front, p_hil, p_off, realistic=False, speed=speed)
     sitl_cmd.remove("--lockstep-offboard")  # free-running, PX4-like (module docstring)
     params = log_dir.parent / f"{log_dir.name}-params.json"
-    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * SPEED}))  # module docstring
+    params.write_text(json.dumps({"COM_OF_LOSS_T": 1.0 * speed}))  # module docstring
     sitl_cmd += ["--params-file", str(params)]
     fly_cmd = [
         sys.executable, "-m", "autopilot.cli", "fly", str(MISSION),
@@ -234,6 +238,7 @@ def _line(name: str, f: Flight) -> str:
         f"{sp['violations']} bad, max tilt {sp['max_tilt_deg']}, max gap "
         f"{f.max_setpoint_gap_s:.3f} s; onset {f.onset_s}; up {st['up']} down {st['down']}; "
         f"{fig}; vehicle {f.report['vehicle_time_s']} s, wall {f.wall_s:.1f} s"
+        + f"; late answers {late_answer_fraction(f):.1%}"
         + ("; STALLED by the machine" if machine_stalled(f) else "")
     )
 
@@ -264,51 +269,93 @@ def _ended_safe(f: Flight) -> None:
 #: lossy ones included, stay below 0.1 s; a daemon or proxy descheduled for 75 ms of wall
 #: time (at 2x) exceeds it.
 STALL_GAP_S = 0.15
-STALL_ATTEMPTS = 3
 
 
 def step_window_gap_s(f: Flight) -> float:
     """Largest setpoint gap [s of vehicle time] from 1 s before the step to the end of its
     hold (the part of the flight the compared metrics measure); nan if unknown."""
+    w = _step_window(f)
+    if w is None:
+        return math.nan
+    ts = [r[1] for r in f.report["setpoints_t"] if r[1] is not None and w[0] <= r[1] <= w[1]]
+    return max((b - a for a, b in zip(ts, ts[1:], strict=False)), default=math.nan)
+
+
+#: the daemon's answer to a telemetry frame, at the proxy (before any fault), later than
+#: this [s of vehicle time] after the frame's time stamp is late. On a quiet machine the
+#: daemon answers within a few ms of wall time (x2 at 2x, plus the proxy's quantisation
+#: to the newest telemetry it saw); a late answer is the machine, never the link.
+LATE_ANSWER_S = 0.03
+#: more late answers than this fraction around the step: the machine disturbed the flight
+LATE_FRACTION = 0.02
+#: the speeds of the attempts: a machine too busy for 2x gets more wall time per vehicle
+#: second, so a busy machine slows the test down instead of failing it
+ATTEMPT_SPEEDS = (SPEED, 1.0, 0.5)
+
+
+def _step_window(f: Flight) -> tuple[float, float] | None:
+    """[1 s before the step, end of its hold] in vehicle time [s], or None (no mission)."""
     import re
 
     events = f.log_dir / "events.txt"
+    if not events.exists():
+        return None
     m = re.search(r"mission clock started at vehicle t=([0-9.]+)", events.read_text())
     onset = f.summary.get("onset_s")
     if m is None or onset is None:
-        return math.nan
+        return None
     t0 = float(m.group(1)) + onset - 1.0
-    t1 = t0 + 1.0 + HOLD_S
-    ts = [r[1] for r in f.report["setpoints_t"] if r[1] is not None and t0 <= r[1] <= t1]
-    return max((b - a for a, b in zip(ts, ts[1:], strict=False)), default=math.nan)
+    return t0, t0 + 1.0 + HOLD_S
+
+
+def late_answer_fraction(f: Flight) -> float:
+    """Fraction of the daemon's answers around the step that came later than
+    :data:`LATE_ANSWER_S` after the frame they answer (first setpoint per frame time
+    stamp; re-sends on the daemon's timer are not answers); nan if unknown."""
+    w = _step_window(f)
+    if w is None:
+        return math.nan
+    first: dict[int, float] = {}
+    for _, t_vehicle, ms, _, _ in f.report["setpoints_t"]:
+        if t_vehicle is not None and w[0] <= t_vehicle <= w[1] and ms not in first:
+            first[ms] = t_vehicle - ms * 1e-3
+    if not first:
+        return math.nan
+    return sum(lat > LATE_ANSWER_S for lat in first.values()) / len(first)
 
 
 def machine_stalled(f: Flight) -> bool:
     """True when the machine, not the link, disturbed the measured part of the flight: a
-    setpoint gap above :data:`STALL_GAP_S` around the step (:func:`step_window_gap_s`), or
-    the daemon's telemetry going stale (0.3 s of wall time without a datagram, which not
-    even 30 % loss produces: p ~ 0.3^90)."""
+    setpoint gap above :data:`STALL_GAP_S` around the step (:func:`step_window_gap_s`),
+    more than :data:`LATE_FRACTION` of the daemon's answers late
+    (:func:`late_answer_fraction`), or the daemon's telemetry going stale (0.3 s of wall
+    time without a datagram, which not even 30 % loss produces: p ~ 0.3^90)."""
     events = f.log_dir / "events.txt"
     if not events.exists():
         return False
     gap = step_window_gap_s(f)  # nan: no mission flown, nothing to measure
-    return "telemetry stale" in events.read_text() or gap > STALL_GAP_S
+    late = late_answer_fraction(f)
+    return "telemetry stale" in events.read_text() or gap > STALL_GAP_S or late > LATE_FRACTION
 
 
 def fly_metrics_flight(log_dir: Path, faults: ProxyFaults) -> Flight:
     """A flight whose metrics are compared, free-running (the faithful, PX4-like model of
-    a lossy link); flown again, up to :data:`STALL_ATTEMPTS` times in all, while the
-    machine stalls it. Every attempt stalled fails the test, saying so."""
-    gaps = []
-    for k in range(STALL_ATTEMPTS):
-        f = fly_through_proxy(log_dir.with_name(f"{log_dir.name}-{k}"), faults)
+    a lossy link); flown again, slower each time (:data:`ATTEMPT_SPEEDS`), while the
+    machine disturbs it. Every attempt disturbed fails the test, saying so."""
+    seen = []
+    for k, speed in enumerate(ATTEMPT_SPEEDS):
+        f = fly_through_proxy(log_dir.with_name(f"{log_dir.name}-{k}"), faults, speed=speed)
         if not machine_stalled(f):
             return f
-        gaps.append(round(step_window_gap_s(f), 3))
-        print(f"[campaign] {log_dir}: the machine stalled attempt {k + 1} (gap {gaps[-1]} s)")
+        seen.append((speed, round(step_window_gap_s(f), 3), round(late_answer_fraction(f), 3)))
+        print(
+            f"[campaign] {log_dir}: the machine disturbed attempt {k + 1} at {speed}x "
+            f"(largest gap {seen[-1][1]} s, late answers {seen[-1][2]:.1%})"
+        )
     pytest.fail(
-        f"the machine stalled all {STALL_ATTEMPTS} attempts (largest setpoint gaps {gaps} s "
-        "of vehicle time): these metrics would measure the machine's load, not the link"
+        f"the machine disturbed all {len(ATTEMPT_SPEEDS)} attempts ((speed, largest setpoint "
+        f"gap [s of vehicle time], late answers) = {seen}): these metrics would measure the "
+        "machine's load, not the link"
     )
 
 

@@ -185,3 +185,37 @@ def test_the_vehicles_own_mode_change_is_believed(tmp_path):
         v.stop()
     assert r.returncode == 10, r.stderr[-2000:]
     assert not math.isnan(v.attack_t0_s or math.nan)
+
+
+def test_estimator_losing_the_position_hands_over_to_land(tmp_path):
+    """ESTIMATOR_STATUS (1 Hz) says only the attitude is still estimated: the position
+    loop would fly on a dead estimate; AUTO.LAND (LOITER needs that estimate) within one
+    report, exit 18 (ESTIMATOR_FAULT) naming what was lost."""
+    o = fly_hostile(tmp_path, "estimator_lost")
+    _no_bad_setpoint(o)
+    _left_safe(o)
+    assert o.rc == 18, o.why()
+    _handed_over(o, within_s=1.2)
+    assert [n for _, n in o.v.log.mode_requests][-1] == "AUTO.LAND"
+    assert "horizontal velocity" in o.summary["message"], o.why()
+    # (every other flight here gets PX4's healthy flags, 831, at 1 Hz and completes)
+
+
+def test_a_second_address_claiming_the_vehicle_before_the_flight_refuses(tmp_path):
+    """Two addresses send heartbeats as system 1 / component 1 before any flight: which
+    is the vehicle cannot be known (whichever spoke first won the link lock), so the
+    daemon arms neither: exit 4 (WRONG_VEHICLE), naming both addresses."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    o = fly_hostile(tmp_path, "prelock_spoof")
+    assert o.rc == 4, o.why()
+    assert "two addresses claim to be system 1" in o.summary["message"], o.why()
+    assert not o.v.armed and o.v.log.max_alt_m < 0.05
+    assert "OFFBOARD" not in [n for _, n in o.v.log.mode_requests]
+    p = mavlink2.MAVLink(None)
+    p.robust_parsing = True
+    to_stranger = [m for d in o.v.stranger_rx for m in p.parse_buffer(d) or []]
+    # (if the stranger spoke first it won the lock and may have had the pre-stream of a
+    # disarmed vehicle; never an arming or a mode change)
+    cmds = [m for m in to_stranger if m.get_type() == "COMMAND_LONG"]
+    assert not [m for m in cmds if m.command in (400, 176)], [m.command for m in cmds]

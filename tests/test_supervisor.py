@@ -394,3 +394,42 @@ def test_safe_mode():
     assert s.safe_mode("AUTO.LOITER", 0.49) == "AUTO.LAND"
     assert s.safe_mode("AUTO.LOITER", 0.5) == "AUTO.LOITER"
     assert s.safe_mode("AUTO.LOITER", -INF) == "AUTO.LAND"
+
+
+# ------------------------------------------------------------------ estimator status
+def _est_ob(phase, flags, armed=True, t=10.0):
+    return Observation(
+        phase=phase, armed=armed, telemetry_ready=True, telemetry_age_s=0.01,
+        vehicle_t_s=t, altitude_m=2.0, estimator=(t, flags),
+    )  # fmt: skip
+
+
+def test_estimator_losing_position_in_flight_hands_over_to_land():
+    sup = Supervisor()
+    assert sup.update(0.0, _est_ob(Phase.MISSION, 831)).verdict is Verdict.FLY
+    d = sup.update(0.1, _est_ob(Phase.MISSION, 1))  # attitude only (0x1)
+    assert d.verdict is Verdict.ABORT and d.code is ExitCode.ESTIMATOR_FAULT
+    assert d.mode == "AUTO.LAND"
+    assert d.reason.startswith("vehicle estimator lost horizontal velocity, vertical"), d.reason
+
+
+def test_estimator_flags_before_the_flight_and_healthy_flags_do_not_abort():
+    sup = Supervisor()
+    # PX4 before GPS fusion (attitude only) while still disarmed: PX4's own preflight
+    # checks refuse the arming; not our fault to report
+    assert sup.update(0.0, _est_ob(Phase.PRESTREAM, 1, armed=False)).verdict is Verdict.FLY
+    for flags in (831, 895, 47):  # PX4 v1.14.3 SIH, with absolute horizontal, the minimum
+        assert sup.update(0.1, _est_ob(Phase.MISSION, flags)).verdict is Verdict.FLY
+    assert sup.update(0.2, _est_ob(Phase.MISSION, 47 & ~32)).verdict is Verdict.ABORT
+
+
+def test_estimator_bad_reports_counts_consecutive_reports():
+    sup = Supervisor(SupervisorConfig(estimator_bad_reports=2))
+    assert sup.update(0.0, _est_ob(Phase.MISSION, 1)).verdict is Verdict.FLY
+    assert sup.update(0.1, _est_ob(Phase.MISSION, 831)).verdict is Verdict.FLY  # recovered
+    assert sup.update(0.2, _est_ob(Phase.MISSION, 1)).verdict is Verdict.FLY
+    assert sup.update(0.3, _est_ob(Phase.MISSION, 1)).verdict is Verdict.ABORT
+    with pytest.raises(ValueError):
+        SupervisorConfig(estimator_bad_reports=0)
+    off = Supervisor(SupervisorConfig(estimator_needed_flags=0))
+    assert off.update(0.0, _est_ob(Phase.MISSION, 0)).verdict is Verdict.FLY

@@ -4,6 +4,7 @@ server, as PX4 connects to 4560), parameter persistence, signing over real UDP."
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import socket
 import threading
@@ -167,3 +168,33 @@ def test_signing_over_udp(tmp_path):
     finally:
         stack.close()
         lst.sock.close()
+
+
+def test_vehicle_options_are_the_one_source_of_the_defaults():
+    """`sitl-plant run` builds the vehicle from one frozen VehicleOptions: the parser's
+    defaults are the dataclass's, and parsed options convert field for field."""
+    from sitl_plant.vehicle.options import VehicleOptions
+
+    assert VehicleOptions.from_namespace(_parse([])) == VehicleOptions()
+    o = VehicleOptions.from_namespace(
+        _parse(["--system-id", "3", "--hil-udp", "127.0.0.1:15000", "--ground-truth"])
+    )
+    assert (o.system_id, o.hil_udp, o.ground_truth) == (3, ("127.0.0.1", 15000), True)
+    assert runner.build_vehicle(o).cfg.system_id == 3
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.system_id = 4  # type: ignore[misc]
+
+
+def test_run_builds_the_vehicle_options_without_re_parsing():
+    from autopilot.cli_dispatch import build_parser
+    from sitl_plant.cli import SUBCOMMANDS
+    from sitl_plant.commands.run import vehicle_namespace
+
+    args = build_parser("sitl-plant", "t", SUBCOMMANDS).parse_args(
+        ["run", "--hil-udp", "127.0.0.1:15001", "--system-id", "2", "--set", "mass_kg=1.2",
+         "--offboard-sysid", "0", "--lockstep-offboard"]
+    )  # fmt: skip
+    o = vehicle_namespace(args, runner, "thesis_plus")
+    assert isinstance(o, runner.VehicleOptions)
+    assert o.hil_udp == ("127.0.0.1", 15001) and o.system_id == 2 and o.offboard_sysid == 0
+    assert o.lockstep_offboard and o.set == ("mass_kg=1.2",) and o.motor_order == "thesis_plus"

@@ -62,6 +62,7 @@ class ExitCode(enum.IntEnum):
     LATENCY = 15
     NOT_FOLLOWING = 16
     INTERNAL_ERROR = 17
+    ESTIMATOR_FAULT = 18
     SIGINT = 130
     SIGTERM = 143
 

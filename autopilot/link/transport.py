@@ -122,6 +122,18 @@ def _open(device: str, kwargs: dict):
         raise OSError(f"cannot open {device}: {exc}") from None
 
 
+
+def heartbeat_ids(data: bytes) -> tuple[int, int] | None:
+    """(sysid, compid) if ``data`` starts with a MAVLink 1 or 2 HEARTBEAT header, else None.
+
+    Reads the header only (no CRC check, no parser state touched): cheap enough for
+    every datagram of a flood."""
+    if len(data) >= 10 and data[0] == 0xFD and data[7] == data[8] == data[9] == 0:
+        return data[5], data[6]
+    if len(data) >= 6 and data[0] == 0xFE and data[5] == 0:
+        return data[3], data[4]
+    return None
+
 class Transport:
     """A MAVLink connection with a tlog of every message sent and received.
 
@@ -171,6 +183,9 @@ class Transport:
         self._udp = isinstance(self.conn, mavutil.mavudp)
         self._peer: Any = None  # locked address
         self._last_addr: Any = None  # last address that sent valid MAVLink (before the lock)
+        #: after the lock: (sysid, compid) of the first HEARTBEAT from each foreign address
+        #: (header only, never parsed; at most 16 addresses), for the daemon's claimant check
+        self.foreign_heartbeats: dict[Any, tuple[int, int]] = {}
         if self._udp:
             self.conn.mav.file = self  # our write(): one destination, never every client
         if signing_key is not None:
@@ -263,6 +278,10 @@ class Transport:
                 break  # e.g. ECONNREFUSED after an ICMP port unreachable
             if self._peer is not None and addr != self._peer:
                 self.dropped_foreign += 1
+                if len(self.foreign_heartbeats) < 16 and addr not in self.foreign_heartbeats:
+                    ids = heartbeat_ids(data)
+                    if ids is not None:
+                        self.foreign_heartbeats[addr] = ids
                 continue
             try:
                 msgs = self.conn.mav.parse_buffer(data) or []

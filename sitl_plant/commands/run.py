@@ -14,6 +14,7 @@ it on exit. The contract and the PX4 command lines are in ``docs/hil.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import logging
 import math
@@ -221,45 +222,34 @@ def _add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(**{_VEHICLE_DESTS_KEY: tuple(copied)})
 
 
-def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str) -> argparse.Namespace:
-    """The vehicle's arguments: its defaults, then the HIL link the plant uses (the
-    vehicle binds the UDP address the plant sends to, or connects to the plant's TCP
-    server), the plant's motor order and airframe, and the vehicle options given to
-    ``run``."""
-    vp = _vehicle_parser(mod)
-    opts = vp._option_string_actions  # noqa: SLF001
-    argv: list[str] = []
+def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str):
+    """The vehicle's options (``mod.VehicleOptions``): its defaults, then the HIL link the
+    plant uses (the vehicle binds the UDP address the plant sends to, or connects to the
+    plant's TCP server), the plant's motor order, home and airframe, and the vehicle
+    options given to ``run``. Built from ``args`` as parsed: nothing is re-parsed."""
+    opts = mod.VehicleOptions.from_namespace(args, getattr(args, _VEHICLE_DESTS_KEY, ()))
     if args.hil_tcp is not None:
-        host, port = parse_host_port(args.hil_tcp)
-        if "--hil-tcp" not in opts:
-            raise ValueError("the virtual Pixhawk has no --hil-tcp option: use UDP")
-        argv += ["--hil-tcp", f"{host}:{port}"]
-    elif "--hil-udp" in opts:
-        host, port = parse_host_port(args.hil_udp)
-        argv += ["--hil-udp", f"{host}:{port}"]
-    if "--motor-order" in opts:
-        argv += ["--motor-order", motor_order_name]
-    vns = vp.parse_args(argv)
-    for dest in getattr(args, _VEHICLE_DESTS_KEY, ()):
-        setattr(vns, dest, getattr(args, dest))
-    # one home for both sides: the plant owns --home-*, so they are not copied above
-    for dest in ("home_lat", "home_lon", "home_alt"):
-        if hasattr(vns, dest):
-            setattr(vns, dest, getattr(args, dest))
+        hil = {"hil_tcp": parse_host_port(args.hil_tcp)}
+    else:
+        hil = {"hil_udp": parse_host_port(args.hil_udp)}
+    opts = dataclasses.replace(
+        opts,
+        **hil,
+        motor_order=motor_order_name,
+        # one home for both sides: the plant owns --home-* (not copied into the group)
+        home_lat=args.home_lat,
+        home_lon=args.home_lon,
+        home_alt=args.home_alt,
+        # the plant's --set overrides, which the vehicle applies to its airframe too
+        set=tuple(args.set or ()),
+    )
     # one airframe for both sides unless the vehicle's is given on its own
-    if args.config is not None and getattr(vns, "airframe", "absent") is None:
-        vns.airframe = Path(args.config)
-    # the plant's --set overrides, for a vehicle that reads them (``vns.set``)
-    vns.set = list(args.set or [])
-    if args.set and not getattr(mod, "READS_CONFIG_OVERRIDES", False):
-        LOG.warning(
-            "--set %s applies to the plant only; the virtual Pixhawk loads its airframe "
-            "file unmodified", " ".join(args.set),
-        )  # fmt: skip
-    return vns
+    if args.config is not None and opts.airframe is None:
+        opts = dataclasses.replace(opts, airframe=Path(args.config))
+    return opts
 
 
-def fly_hint(vns: argparse.Namespace) -> str:
+def fly_hint(vns) -> str:
     """The `autopilot fly` command line that flies this vehicle (for the log)."""
     serial = getattr(vns, "offboard_serial", None)
     if serial is not None:

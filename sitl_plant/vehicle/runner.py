@@ -33,7 +33,13 @@ from sitl_plant.vehicle.loop import (
     open_memory_link,
     run_vehicle,
 )
-from sitl_plant.vehicle.options import _home, _host_port, add_arguments, build_vehicle
+from sitl_plant.vehicle.options import (
+    VehicleOptions,
+    _home,
+    _host_port,
+    add_arguments,
+    build_vehicle,
+)
 
 __all__ = [
     "DEFAULT_HOME",
@@ -46,6 +52,7 @@ __all__ = [
     "LinkService",
     "MemoryHilLink",
     "VehicleConfig",
+    "VehicleOptions",
     "VirtualPixhawk",
     "_batch",
     "_drop_frames",
