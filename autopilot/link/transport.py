@@ -122,7 +122,6 @@ def _open(device: str, kwargs: dict):
         raise OSError(f"cannot open {device}: {exc}") from None
 
 
-
 def heartbeat_ids(data: bytes) -> tuple[int, int] | None:
     """(sysid, compid) if ``data`` starts with a MAVLink 1 or 2 HEARTBEAT header, else None.
 
@@ -133,6 +132,7 @@ def heartbeat_ids(data: bytes) -> tuple[int, int] | None:
     if len(data) >= 6 and data[0] == 0xFE and data[5] == 0:
         return data[3], data[4]
     return None
+
 
 class Transport:
     """A MAVLink connection with a tlog of every message sent and received.
