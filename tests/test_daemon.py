@@ -240,7 +240,7 @@ def test_no_command_ack_is_bounded():
         vehicle={"ack": False}, handover={"ack_timeout_s": 0.3, "handshake_timeout_s": 0.5}
     )
     assert res.code == ExitCode.OFFBOARD_REFUSED
-    assert "no COMMAND_ACK after 3 attempts" in res.message
+    assert f"no COMMAND_ACK after {HandoverConfig().max_attempts} attempts" in res.message
 
 
 @pytest.mark.timeout(60)

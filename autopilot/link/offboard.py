@@ -262,7 +262,11 @@ class HandoverConfig:
     ack_timeout_s, retry_delay_s : float
         COMMAND_ACK wait, and delay before re-sending after TEMPORARILY_REJECTED.
     max_attempts : int
-        Attempts per command (first send included).
+        Attempts per command (first send included). 8: on a link losing 30 % of the
+        datagrams each way an attempt (command there, ACK back) works about one time in
+        two, and three attempts failed the OFFBOARD request in about one flight in ten of
+        the fault campaign; every command we send is idempotent (mode, arm, disarm), and a
+        dead link ends the wait sooner through the telemetry timeout.
     confirm_timeout_s : float
         Wait for the heartbeat to confirm a mode change / arming after ACCEPTED.
     land_timeout_s : float
@@ -283,7 +287,7 @@ class HandoverConfig:
     prestream_min_count: int = 20
     ack_timeout_s: float = 1.0
     retry_delay_s: float = 0.5
-    max_attempts: int = 3
+    max_attempts: int = 8
     confirm_timeout_s: float = 3.0
     land_timeout_s: float = 60.0
     wall_cap_factor: float = 10.0

@@ -80,6 +80,7 @@ class Backend:
     speed: float
     stop: object = None
     param_set: object = None  # callable(name, value) through the vehicle's own console
+    restarts: int = 0  # PX4 restarted after a persistent preflight failure (see ``off``)
     _clients: list = dataclasses.field(default_factory=list)
 
     def client(self, link: str = "offboard", **kw) -> Client:
@@ -109,6 +110,39 @@ def _start_px4() -> Backend:
     off = Relay(("127.0.0.1", px4.ports["offboard_listen"]))
     gcs = Relay(("127.0.0.1", px4.ports["gcs_listen"]))
     return Backend("px4", px4.sysid, off, gcs, PX4_SPEED, stop=px4.stop)
+
+
+def _restart_px4(b: Backend) -> None:
+    """A fresh PX4 SIH behind the same relays (a new instance: maybe a new system id)."""
+    from px4_harness import start_or_fail
+
+    b.close_clients()
+    b.stop()
+    px4 = start_or_fail("sih", speed=PX4_SPEED)
+    b.offboard.vehicle = ("127.0.0.1", px4.ports["offboard_listen"])
+    b.gcs.vehicle = ("127.0.0.1", px4.ports["gcs_listen"])
+    b.sysid, b.stop = px4.sysid, px4.stop
+    b.restarts += 1
+    c = b.client()
+    assert c.wait_until(
+        lambda: "HOME_POSITION" in c.last and c.hb is not None, 60.0, wall_cap_s=120.0
+    ), "px4: no HOME_POSITION after the restart"
+    b.close_clients()
+
+
+#: ``SYS_STATUS.onboard_control_sensors_health`` bit PX4 sets while its preflight checks
+#: pass (MAV_SYS_STATUS_PREARM_CHECK)
+PREARM_OK = 0x10000000
+
+
+def _armable(c: Client, sim_s: float) -> bool:
+    return c.wait_until(
+        lambda: (
+            "SYS_STATUS" in c.last
+            and bool(c.last["SYS_STATUS"].onboard_control_sensors_health & PREARM_OK)
+        ),
+        sim_s,
+    )
 
 
 def _start_virtual() -> Backend:
@@ -166,6 +200,14 @@ def off(vehicle):
     """A pymavlink client on the offboard link; the vehicle is left disarmed and on the
     ground in AUTO.LOITER afterwards."""
     c = vehicle.client()
+    if vehicle.name == "px4" and not _armable(c, 10.0):
+        # PX4 SIH on a loaded machine sometimes ends in a preflight failure that outlives
+        # the landing ("High Accelerometer Bias": every later arming refused); settle()
+        # already waited 30 s of PX4 time for it to clear. A real vehicle would be
+        # rebooted: so is this one, and the test starts on a healthy PX4.
+        print("[conformance] PX4 preflight checks failing persistently: restarting PX4")
+        _restart_px4(vehicle)
+        c = vehicle.client()
     c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
     assert c.wait_until(
         lambda: all(k in c.last for k in ("HOME_POSITION", "GLOBAL_POSITION_INT", "SYS_STATUS")),
@@ -194,11 +236,5 @@ def settle(c: Client) -> None:
     c.set_mode("LOITER")
     # PX4 SIH fails its preflight checks for a while after a landing ("horizontal
     # velocity unstable"): the next test starts armable
-    c.wait_until(
-        lambda: (
-            "SYS_STATUS" in c.last
-            and c.last["SYS_STATUS"].onboard_control_sensors_health & 0x10000000
-        ),
-        30.0,
-    )
+    _armable(c, 30.0)
     time.sleep(0.05)
