@@ -44,6 +44,7 @@ from autopilot.link import offboard as O
 from autopilot.link.telemetry import FrameTrigger, TelemetryGates, TelemetryState
 from autopilot.mission import Mission, MissionReference
 from autopilot.mission.schema import Land, Rtl
+from autopilot.setpoint import setpoint_step
 from autopilot.supervisor import (
     Decision,
     LinkIdentity,
@@ -723,24 +724,18 @@ class Daemon:
             r.yaw_rate_rad_s,
             r.yaw_acc_rad_s2,
         )
-        cmd = self.position.update(state.t_s, state, ref)
-        sp, events = C.setpoint_from_command(
-            cmd,
-            self.thrust.thrust_norm,
+        step = setpoint_step(
+            state.t_s,
+            self.position,
+            self.thrust,
             self.limits,
+            state,
+            ref,
             t_ms,
-            state.euler_rad[2],
-            self.thrust.hover_thrust_norm,
+            state.pos_enu_m[2] - self.anchor_enu[2],
             self.cfg.body_rate_feedforward,
         )
-        phi, theta = state.euler_rad[0], state.euler_rad[1]
-        self.thrust.observe(  # in-flight hover-thrust estimate (autopilot/control/hover_thrust.py)
-            state.t_s,
-            state.vel_enu_m_s[2],
-            math.cos(phi) * math.cos(theta),
-            sp.thrust_norm,
-            state.pos_enu_m[2] - self.anchor_enu[2] > 0.3,
-        )
+        cmd, sp, events = step.command, step.setpoint, step.events
         if events:
             self.interventions += 1
             if self.interventions <= 50 or self.interventions % 100 == 0:

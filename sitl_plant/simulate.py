@@ -376,6 +376,7 @@ def _simulate_px4(
     """The product loop (see the module docstring)."""
     from autopilot.daemon import offboard_quad_config
     from autopilot.link import codec as C
+    from autopilot.setpoint import setpoint_step
     from autopilot.thrust import make_adaptive_thrust_map
     from sitl_plant.hil.codec import rotor_command
     from sitl_plant.vehicle.attitude import Px4InnerLoopControl
@@ -437,19 +438,14 @@ def _simulate_px4(
         if pos_step:  # the daemon: state -> position loop -> SET_ATTITUDE_TARGET
             vs = observe(k, t, state)  # the truth (ideal sensors) or the estimate
             ref = sample(t_mission0 + t)
-            cmd = position.update(t, vs, ref)
+            t_ms = int(round(t * 1000.0))
+            # the daemon's own step (autopilot/setpoint.py); take-off point at z = 0
+            step = setpoint_step(t, position, thrust, limits, vs, ref, t_ms, vs.pos_enu_m[2])
+            cmd, sp = step.command, step.setpoint
             if not cmd.valid:
                 status, message = "invalid_command", f"controller output invalid at t={t:.3f} s"
                 k_end = k
                 break
-            t_ms = int(round(t * 1000.0))
-            sp, _events = C.setpoint_from_command(
-                cmd, thrust.thrust_norm, limits, t_ms, vs.euler_rad[2], thrust.hover_thrust_norm
-            )
-            phi, theta = vs.euler_rad[0], vs.euler_rad[1]
-            airborne = vs.pos_enu_m[2] > 0.3  # the daemon: 0.3 m above its take-off point
-            thrust.observe(t, vs.vel_enu_m_s[2], math.cos(phi) * math.cos(theta),
-                           sp.thrust_norm, airborne)  # fmt: skip
             prev = target.thrust_norm if target is not None else 0.0
             osp, _reason = parse_set_attitude_target(  # the vehicle receives it
                 t, t_ms, sp.type_mask, sp.q_frd_to_ned, sp.body_rate_frd_rad_s, sp.thrust_norm, prev
