@@ -181,11 +181,13 @@ def vehicle(request):
             lambda: "HOME_POSITION" in c.last and c.hb is not None, 60.0, wall_cap_s=120.0
         ), f"{b.name}: no HOME_POSITION"
         if b.name == "virtual":
-            # PX4's SITL startup (rcS) sets COM_RC_LOSS_T = 0.5 x speed factor: the sticks
-            # of a wall-clock-paced client may pause 0.5 s wall, on either backend
-            rc_loss_s = 0.5 * b.speed
-            pv = c.set_param("COM_RC_LOSS_T", rc_loss_s, M.MAV_PARAM_TYPE_REAL32)
-            assert pv is not None and abs(pv.param_value - rc_loss_s) < 1e-6, pv
+            # PX4's SITL startup (rcS) sets COM_OF_LOSS_T = COM_RC_LOSS_T = 0.5 x speed
+            # factor: the setpoints and sticks of a wall-clock-paced client (ours, MAVSDK)
+            # may pause 0.5 s of wall time on either backend
+            for name in ("COM_OF_LOSS_T", "COM_RC_LOSS_T"):
+                loss_s = 0.5 * b.speed
+                pv = c.set_param(name, loss_s, M.MAV_PARAM_TYPE_REAL32)
+                assert pv is not None and abs(pv.param_value - loss_s) < 1e-6, (name, pv)
         b.close_clients()
         yield b
     finally:

@@ -23,7 +23,7 @@ def _quiet(c: Client) -> None:
     and the preflight checks pass (PX4 SIH fails them for a while after a flight), so an
     arming refusal below is the offboard check's."""
     c.stream(None)
-    c.sleep_sim(1.3)
+    c.sleep_sim(param_number(c.param("COM_OF_LOSS_T")) + 0.3)
     assert c.wait_until(
         lambda: c.last["SYS_STATUS"].onboard_control_sensors_health & 0x10000000, 30.0
     ), "preflight checks failing"
