@@ -57,6 +57,26 @@ pytestmark = [pytest.mark.conformance, pytest.mark.timeout(300)]
 
 PLANS = Path(__file__).resolve().parents[1] / "data" / "plans"
 EARTH_R = 6378137.0
+#: COM_OF_LOSS_T [s of wall time] during these flows (PX4 SITL's default: 0.5 s)
+PATIENT_OF_LOSS_WALL_S = 2.5
+
+
+@pytest.fixture(autouse=True)
+def patient_offboard_loss(vehicle, off):
+    """MAVSDK paces its offboard stream by the wall clock (20 Hz from its own thread); on
+    CI's loaded 2 cores it paused longer than PX4 SITL's 0.5 s of wall time and PX4 (and
+    the virtual Pixhawk) rightly went to the offboard-loss failsafe in the middle of a
+    velocity example. These flows are about the examples, not the failsafe (that is
+    test_offboard.py's): COM_OF_LOSS_T is set to 2.5 s of wall time on both backends for
+    each flow and restored afterwards."""
+    real32 = M.MAV_PARAM_TYPE_REAL32
+    old = off.param("COM_OF_LOSS_T")
+    assert old is not None, f"{vehicle.name}: COM_OF_LOSS_T unreadable"
+    patient = PATIENT_OF_LOSS_WALL_S * vehicle.speed
+    pv = off.set_param("COM_OF_LOSS_T", patient, real32)
+    assert pv is not None and abs(pv.param_value - patient) < 1e-4, pv
+    yield
+    off.set_param("COM_OF_LOSS_T", old.param_value, real32)
 
 
 class Drone:
