@@ -211,6 +211,34 @@ def test_velocity_setpoint_is_flown(off):
     assert vz and abs(sum(vz) / len(vz) + 1.0) < 0.3, vz  # PX4 SIH: -0.8 .. -1.0
 
 
+@differs(
+    virtual="no take-off delay: from the ground an OFFBOARD velocity setpoint is flown at "
+    "once (3.9 m up 2 s after arming at 2 m/s), where PX4 first spools up "
+    "(COM_SPOOLUP_TIME 1 s) and ramps its take-off (MPC_TKO_RAMP_T 3 s): still on the "
+    "ground after 2 s, lift-off near 3 s"
+)
+def test_velocity_takeoff_from_the_ground_is_delayed(off):
+    """Armed on the ground in OFFBOARD with 2 m/s up (the MAVSDK offboard_velocity_ned
+    example's first phase): PX4 SIH is still on the ground 2 s after arming (-0.14 m),
+    lifts off near 3 s and is 4.1 m up at 6 s (about 1.9 m/s once climbing)."""
+    _quiet(off)
+    off.set_mode("LOITER")
+    z0 = off.position().z
+    off.local_ned_stream(0xDC7, vel=(0.0, 0.0, -2.0))
+    off.sleep_sim(1.0)
+    assert off.set_mode("OFFBOARD") == ACCEPTED
+    assert off.arm() == ACCEPTED
+    trace = []
+    for _ in range(12):
+        off.sleep_sim(0.5)
+        trace.append(round(z0 - off.position().z, 2))
+    off.local_ned_stream(0xDC7, vel=(0.0, 0.0, 0.0))
+    off.sleep_sim(0.5)
+    print(f"{off.hb.autopilot}: height every 0.5 s after arming {trace}")
+    assert trace[3] < 0.3, trace  # 2 s after arming: still on the ground
+    assert trace[11] > 2.5, trace  # 6 s: climbing
+
+
 def test_mode_after_landing_from_offboard_and_arming_without_a_stream(off):
     """After "Disarmed by landing" PX4 returns to the mode the flight started in
     (OFFBOARD); arming then without a stream is refused."""
