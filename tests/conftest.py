@@ -25,9 +25,11 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(config, items):
-    # The conformance suite runs on both backends. Locally, CONFORMANCE_PX4=0 leaves out its
-    # PX4 half (about 7 min of PX4 SIH flights); CI always runs it.
-    if os.environ.get("CONFORMANCE_PX4") == "0" and not os.environ.get("CI"):
+    # The conformance suite's PX4 half is opt-in (CONFORMANCE_PX4=1; about 7 min of PX4 SIH
+    # flights): in the full suite on CI's 2 cores a third PX4 instance made the suite take
+    # 11.5 min and starved the other PX4 flights (5 failures in one run, e.g.
+    # test_px4_sih_flight's landing wait); see docs/px4-sitl.md. Its virtual half always runs.
+    if not os.environ.get("CONFORMANCE_PX4"):
         keep, drop = [], []
         for item in items:
             cs = getattr(item, "callspec", None)
@@ -43,15 +45,15 @@ def pytest_collection_modifyitems(config, items):
         if on_px4 or any(name.startswith("px4_") for name in getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.px4)
         # xdist (--dist loadgroup): a module's tests stay together on one worker (its
-        # fixtures are shared), and the real-PX4 tests run in two groups of similar length
-        # (the conformance suite's PX4 half, which shares one PX4; everything else), so that
-        # at most two PX4 instances boot and fly at once on CI's 2 cores
+        # fixtures are shared), and the real-PX4 tests run in two groups, so that at most
+        # two PX4 instances boot and fly at once on CI's 2 cores
         if on_px4 or item.get_closest_marker("px4") is not None:
             # real PX4 under CI load sometimes refuses to arm (preflight: accelerometer bias,
             # estimator not ready) through no fault of the code under test: one re-run, shown
             # as "rerun" in the summary (docs/px4-sitl.md). The assertions are unchanged.
             item.add_marker(pytest.mark.flaky(reruns=1))
-            group = "px4-a" if "conformance" in item.nodeid else "px4-b"
+            conf = "conformance" in item.nodeid or "mission_px4" in item.nodeid
+            group = "px4-a" if conf or "plot_ulog" in item.nodeid else "px4-b"
         else:
             group = item.nodeid.split("::", 1)[0]
         item.add_marker(pytest.mark.xdist_group(group))
