@@ -168,10 +168,15 @@ class Drone:
         return await self.tel.flight_mode()
 
     async def wait_mode(self, mode: FlightMode, sim_s: float) -> None:
+        """MAVSDK reports ``mode`` within ``sim_s`` + 10 s of vehicle time. (MAVSDK learns the
+        mode from the 1 Hz heartbeat when its own thread gets to it: on a loaded machine
+        that lags in wall time, and at 4x a second of wall time is 4 s of vehicle time.)"""
+
         async def is_mode() -> bool:
             return await self.mode() == mode
 
-        assert await self.until(is_mode, sim_s), f"{self.name}: {await self.mode()!r} != {mode!r}"
+        ok = await self.until(is_mode, sim_s + 10.0)
+        assert ok, f"{self.name}: {await self.mode()!r} != {mode!r}"
 
     async def land_and_disarm(self, sim_s: float = 90.0) -> None:
         """``action.land()``; landed and auto-disarmed within ``sim_s``."""
