@@ -29,6 +29,15 @@ def pytest_collection_modifyitems(config, items):
     # flights): in the full suite on CI's 2 cores a third PX4 instance made the suite take
     # 11.5 min and starved the other PX4 flights (5 failures in one run, e.g.
     # test_px4_sih_flight's landing wait); see docs/px4-sitl.md. Its virtual half always runs.
+    # The MAVSDK-Python example flows (tests/conformance/test_mavsdk_examples.py) are
+    # opt-in too (CONFORMANCE_EXAMPLES=1): MAVSDK paces them by the wall clock, and in the
+    # full suite on CI's 2 cores they failed 1 of 11 per run on the virtual Pixhawk (an
+    # attitude hold, a mode seen late) and loaded the PX4 flights beside them.
+    if not os.environ.get("CONFORMANCE_EXAMPLES"):
+        drop = [i for i in items if "test_mavsdk_examples" in i.nodeid]
+        if drop:
+            config.hook.pytest_deselected(items=drop)
+            items[:] = [i for i in items if "test_mavsdk_examples" not in i.nodeid]
     if not os.environ.get("CONFORMANCE_PX4"):
         keep, drop = [], []
         for item in items:
