@@ -229,14 +229,21 @@ def test_velocity_takeoff_from_the_ground_is_delayed(off):
     assert off.set_mode("OFFBOARD") == ACCEPTED
     assert off.arm() == ACCEPTED
     trace = []
-    for _ in range(12):
-        off.sleep_sim(0.5)
-        trace.append(round(z0 - off.position().z, 2))
+
+    def heights(n: int) -> list[float]:
+        for _ in range(n):
+            off.sleep_sim(0.5)
+            trace.append(round(z0 - off.position().z, 2))
+        return trace
+
+    # 2 s after arming: still on the ground (checked at once: a vehicle that is not
+    # climbs on, and the next test should not start from a long descent)
+    if heights(4)[3] >= 0.3:
+        off.local_ned_stream(0xDC7, vel=(0.0, 0.0, 0.0))
+        pytest.fail(f"{trace[3]:.2f} m up 2 s after arming at 2 m/s up: {trace}")
+    assert heights(8)[11] > 2.5, trace  # 6 s: climbing
     off.local_ned_stream(0xDC7, vel=(0.0, 0.0, 0.0))
     off.sleep_sim(0.5)
-    print(f"{off.hb.autopilot}: height every 0.5 s after arming {trace}")
-    assert trace[3] < 0.3, trace  # 2 s after arming: still on the ground
-    assert trace[11] > 2.5, trace  # 6 s: climbing
 
 
 def test_mode_after_landing_from_offboard_and_arming_without_a_stream(off):
