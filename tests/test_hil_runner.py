@@ -475,11 +475,11 @@ def test_cli_home_reaches_the_virtual_pixhawk_too():
     import sitl_plant.vehicle.runner as vehicle
     from autopilot.cli_dispatch import build_parser
     from sitl_plant.cli import SUBCOMMANDS
-    from sitl_plant.commands.run import vehicle_namespace
+    from sitl_plant.commands.run import vehicle_options
 
     args = build_parser("sitl-plant", "t", SUBCOMMANDS).parse_args(
         ["run", "--home-lat", "10.5", "--home-lon", "20.25", "--home-alt", "100"]
     )
     # WHEN the vehicle's arguments are built THEN both sides share one home
-    vns = vehicle_namespace(args, vehicle, "thesis_plus")
+    vns = vehicle_options(args, vehicle, "thesis_plus")
     assert (vns.home_lat, vns.home_lon, vns.home_alt) == (10.5, 20.25, 100.0)

@@ -188,13 +188,13 @@ def test_vehicle_options_are_the_one_source_of_the_defaults():
 def test_run_builds_the_vehicle_options_without_re_parsing():
     from autopilot.cli_dispatch import build_parser
     from sitl_plant.cli import SUBCOMMANDS
-    from sitl_plant.commands.run import vehicle_namespace
+    from sitl_plant.commands.run import vehicle_options
 
     args = build_parser("sitl-plant", "t", SUBCOMMANDS).parse_args(
         ["run", "--hil-udp", "127.0.0.1:15001", "--system-id", "2", "--set", "mass_kg=1.2",
          "--offboard-sysid", "0", "--lockstep-offboard"]
     )  # fmt: skip
-    o = vehicle_namespace(args, runner, "thesis_plus")
+    o = vehicle_options(args, runner, "thesis_plus")
     assert isinstance(o, runner.VehicleOptions)
     assert o.hil_udp == ("127.0.0.1", 15001) and o.system_id == 2 and o.offboard_sysid == 0
     assert o.lockstep_offboard and o.set == ("mass_kg=1.2",) and o.motor_order == "thesis_plus"

@@ -222,7 +222,7 @@ def _add_vehicle_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(**{_VEHICLE_DESTS_KEY: tuple(copied)})
 
 
-def vehicle_namespace(args: argparse.Namespace, mod, motor_order_name: str):
+def vehicle_options(args: argparse.Namespace, mod, motor_order_name: str):
     """The vehicle's options (``mod.VehicleOptions``): its defaults, then the HIL link the
     plant uses (the vehicle binds the UDP address the plant sends to, or connects to the
     plant's TCP server), the plant's motor order, home and airframe, and the vehicle
@@ -364,7 +364,7 @@ def main(args: argparse.Namespace) -> int:
         plant = build_plant(args, transport)
         vns = None
         if vehicle is not None:
-            vns = vehicle_namespace(args, vehicle, _airframe_and_order(args)[1])
+            vns = vehicle_options(args, vehicle, _airframe_and_order(args)[1])
     except (ConfigError, ValueError) as exc:
         transport.close()
         print(f"error: {exc}", file=sys.stderr)
@@ -403,7 +403,7 @@ def _main_memory(args: argparse.Namespace, vehicle) -> int:
     """``--hil-link memory``: plant and vehicle in this thread, HIL bytes in memory
     (:class:`sitl_plant.vehicle.runner.MemoryHilLink`), offboard/GCS over UDP."""
     try:
-        vns = vehicle_namespace(args, vehicle, _airframe_and_order(args)[1])
+        vns = vehicle_options(args, vehicle, _airframe_and_order(args)[1])
         transport = vehicle.open_memory_link(vns)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
