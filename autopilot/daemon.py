@@ -477,14 +477,9 @@ class Daemon:
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         verdict = self.ident.classify(getattr(msg, "_src_addr", None), src, comp)
         if verdict is LinkVerdict.FOREIGN:
-            if (
-                src == self.ident.sysid
-                and comp == self.ident.compid
-                and msg.get_type() == "HEARTBEAT"
-                and not self._in_flight()
-            ):
-                self._second_claimant(now, getattr(msg, "_src_addr", None))
-            return False  # another address after the lock: never heard, never answered
+            # another address after the lock: never heard, never answered (a second
+            # claimant's heartbeat is seen by the transport's header check, in _tick)
+            return False
         rec = C.decode_checked(msg)
         if rec is None:
             return False
